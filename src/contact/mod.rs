@@ -1,0 +1,1 @@
+//! Rigid frictionless punches (issue 4; not yet implemented).

@@ -1,0 +1,17 @@
+//! # triaxfem
+//!
+//! Finite-element model of one elastic-plastic particle compressed by six rigid
+//! punches in a triaxial (Hambly-type) cell — the set-up of H. Jonsson's thesis,
+//! Paper III. One octant of the sphere is modelled (`x, y, z ≥ 0`), with symmetry
+//! rollers on the three flat faces and three punches on the curved surface.
+//!
+//! Units: mm, N, MPa (= N/mm²), s. Displacements of the punches are positive in
+//! compression (towards the centre). Node order of elements: see [`mesh::element`].
+//!
+//! Data flows one way: [`mesh`] → [`solver::dofs`] → [`solver::assembly`] →
+//! [`solver::linear`] (the only module that knows faer) → output.
+
+pub mod contact;
+pub mod material;
+pub mod mesh;
+pub mod solver;

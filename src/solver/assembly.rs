@@ -1,0 +1,277 @@
+//! Global assembly: the sparsity pattern, built once, and a deterministic parallel
+//! scatter of element contributions.
+//!
+//! DOF `3 a + i` is component `i` of node `a`. The matrix is stored in compressed
+//! sparse columns with the full (symmetric) node-graph pattern expanded to 3×3
+//! blocks; within column `3 b + j` the rows of neighbour node `a` are the three
+//! consecutive entries `col_ptr[3 b + j] + 3 k + (0, 1, 2)`, where `k` is the rank
+//! of `a` among the (sorted) neighbours of `b`. Each cell stores its `k` for every
+//! node pair, so the scatter needs no search.
+//!
+//! Determinism: cells are processed in blocks; the element kernels of a block run
+//! in parallel into their own buffers, and the buffers are added to the global
+//! arrays serially, in cell order. Every entry therefore receives its contributions
+//! in the same order for any thread count, and the result is bit-identical.
+
+use rayon::prelude::*;
+
+use crate::mesh::Mesh;
+
+/// Node adjacency (two nodes are neighbours if a cell contains both); each list is
+/// sorted and contains the node itself.
+#[derive(Debug, Clone)]
+pub struct NodeGraph {
+    pub xadj: Vec<usize>,
+    pub adj: Vec<usize>,
+}
+
+impl NodeGraph {
+    pub fn from_cells(n_nodes: usize, cells: &[usize], nodes_per_cell: usize) -> Self {
+        let mut lists: Vec<Vec<usize>> = vec![Vec::new(); n_nodes];
+        for cell in cells.chunks_exact(nodes_per_cell) {
+            for &a in cell {
+                lists[a].extend_from_slice(cell);
+            }
+        }
+        let mut xadj = Vec::with_capacity(n_nodes + 1);
+        let mut adj = Vec::new();
+        xadj.push(0);
+        for mut l in lists {
+            l.sort_unstable();
+            l.dedup();
+            adj.extend(l);
+            xadj.push(adj.len());
+        }
+        NodeGraph { xadj, adj }
+    }
+
+    pub fn n_nodes(&self) -> usize {
+        self.xadj.len() - 1
+    }
+
+    pub fn neighbours(&self, a: usize) -> &[usize] {
+        &self.adj[self.xadj[a]..self.xadj[a + 1]]
+    }
+}
+
+/// CSC sparsity pattern of the DOF matrix (square, structurally symmetric, sorted rows).
+#[derive(Debug, Clone)]
+pub struct Pattern {
+    pub n: usize,
+    pub col_ptr: Vec<usize>,
+    pub row_idx: Vec<usize>,
+}
+
+impl Pattern {
+    pub fn from_graph(graph: &NodeGraph) -> Self {
+        let n_nodes = graph.n_nodes();
+        let mut col_ptr = Vec::with_capacity(3 * n_nodes + 1);
+        let mut row_idx = Vec::with_capacity(9 * graph.adj.len());
+        col_ptr.push(0);
+        for b in 0..n_nodes {
+            for _j in 0..3 {
+                for &a in graph.neighbours(b) {
+                    row_idx.extend([3 * a, 3 * a + 1, 3 * a + 2]);
+                }
+                col_ptr.push(row_idx.len());
+            }
+        }
+        Pattern { n: 3 * n_nodes, col_ptr, row_idx }
+    }
+
+    pub fn nnz(&self) -> usize {
+        self.row_idx.len()
+    }
+
+    /// Index in the value array of entry (row, col), if it is in the pattern.
+    pub fn find(&self, row: usize, col: usize) -> Option<usize> {
+        let (s, e) = (self.col_ptr[col], self.col_ptr[col + 1]);
+        self.row_idx[s..e].binary_search(&row).ok().map(|k| s + k)
+    }
+
+    /// `y = A x` for values in this pattern.
+    pub fn matvec(&self, values: &[f64], x: &[f64], y: &mut [f64]) {
+        y.iter_mut().for_each(|v| *v = 0.0);
+        for col in 0..self.n {
+            let xc = x[col];
+            for p in self.col_ptr[col]..self.col_ptr[col + 1] {
+                y[self.row_idx[p]] += values[p] * xc;
+            }
+        }
+    }
+}
+
+/// Element output: local stiffness (row-major, `ndof × ndof`) and local residual.
+#[derive(Debug, Clone)]
+pub struct Local {
+    pub k: Vec<f64>,
+    pub r: Vec<f64>,
+}
+
+impl Local {
+    pub fn new(ndof: usize) -> Self {
+        Local { k: vec![0.0; ndof * ndof], r: vec![0.0; ndof] }
+    }
+
+    fn clear(&mut self) {
+        self.k.iter_mut().for_each(|v| *v = 0.0);
+        self.r.iter_mut().for_each(|v| *v = 0.0);
+    }
+}
+
+const BLOCK: usize = 1024;
+
+/// The pattern, the node graph, and the scatter map of one mesh.
+#[derive(Debug, Clone)]
+pub struct Assembler {
+    pub graph: NodeGraph,
+    pub pattern: Pattern,
+    nodes_per_cell: usize,
+    cells: Vec<usize>,
+    /// For cell c, node pair (a, b): rank of node a among the neighbours of node b.
+    rank: Vec<u32>,
+}
+
+impl Assembler {
+    pub fn new(mesh: &Mesh) -> Self {
+        Self::from_cells(mesh.n_nodes(), &mesh.cells, mesh.kind.nodes())
+    }
+
+    pub fn from_cells(n_nodes: usize, cells: &[usize], nodes_per_cell: usize) -> Self {
+        let graph = NodeGraph::from_cells(n_nodes, cells, nodes_per_cell);
+        let pattern = Pattern::from_graph(&graph);
+        let npe = nodes_per_cell;
+        let rank: Vec<u32> = cells
+            .par_chunks_exact(npe)
+            .flat_map_iter(|cell| {
+                let graph = &graph;
+                cell.iter().flat_map(move |&a| {
+                    cell.iter()
+                        .map(move |&b| graph.neighbours(b).binary_search(&a).expect("a and b share a cell") as u32)
+                })
+            })
+            .collect();
+        Assembler { graph, pattern, nodes_per_cell: npe, cells: cells.to_vec(), rank }
+    }
+
+    pub fn n_dofs(&self) -> usize {
+        self.pattern.n
+    }
+
+    pub fn n_cells(&self) -> usize {
+        self.cells.len() / self.nodes_per_cell
+    }
+
+    pub fn cell(&self, c: usize) -> &[usize] {
+        &self.cells[c * self.nodes_per_cell..(c + 1) * self.nodes_per_cell]
+    }
+
+    /// Gather the cell's DOF values from a global vector.
+    pub fn gather(&self, c: usize, global: &[f64], local: &mut [f64]) {
+        for (a, &node) in self.cell(c).iter().enumerate() {
+            local[3 * a..3 * a + 3].copy_from_slice(&global[3 * node..3 * node + 3]);
+        }
+    }
+
+    /// Assemble the global matrix (if `matrix` is given) and residual vector from an
+    /// element kernel. `states` holds `states_per_cell` entries per cell (material
+    /// point state written by the kernel); the kernel is called as
+    /// `kernel(cell, &mut cell_states, &mut local)` and fills `local` (zeroed before).
+    /// On failure, the error of the lowest-numbered failing cell is returned with
+    /// that cell; the global arrays are then incomplete.
+    pub fn assemble<S, E, F>(
+        &self,
+        states: &mut [S],
+        states_per_cell: usize,
+        kernel: F,
+        mut matrix: Option<&mut [f64]>,
+        residual: &mut [f64],
+    ) -> Result<(), (usize, E)>
+    where
+        S: Send,
+        E: Send,
+        F: Fn(usize, &mut [S], &mut Local) -> Result<(), E> + Sync,
+    {
+        let npe = self.nodes_per_cell;
+        let ndof = 3 * npe;
+        let n_cells = self.n_cells();
+        assert_eq!(states.len(), n_cells * states_per_cell);
+        assert!(states_per_cell > 0);
+        if let Some(m) = matrix.as_deref_mut() {
+            assert_eq!(m.len(), self.pattern.nnz());
+            m.iter_mut().for_each(|v| *v = 0.0);
+        }
+        residual.iter_mut().for_each(|v| *v = 0.0);
+        let mut locals: Vec<(Local, Option<E>)> = (0..BLOCK.min(n_cells)).map(|_| (Local::new(ndof), None)).collect();
+        for (block, block_states) in states.chunks_mut(BLOCK * states_per_cell).enumerate() {
+            let start = block * BLOCK;
+            let count = block_states.len() / states_per_cell;
+            locals[..count].par_iter_mut().zip(block_states.par_chunks_mut(states_per_cell)).enumerate().for_each(
+                |(i, ((local, err), st))| {
+                    local.clear();
+                    *err = kernel(start + i, st, local).err();
+                },
+            );
+            for (i, (local, err)) in locals[..count].iter_mut().enumerate() {
+                let c = start + i;
+                if let Some(e) = err.take() {
+                    return Err((c, e));
+                }
+                let cell = self.cell(c);
+                for (a, &na) in cell.iter().enumerate() {
+                    for d in 0..3 {
+                        residual[3 * na + d] += local.r[3 * a + d];
+                    }
+                }
+                if let Some(m) = matrix.as_deref_mut() {
+                    let rank = &self.rank[c * npe * npe..(c + 1) * npe * npe];
+                    for (b, &nb) in cell.iter().enumerate() {
+                        for j in 0..3 {
+                            let col_start = self.pattern.col_ptr[3 * nb + j];
+                            for a in 0..npe {
+                                let base = col_start + 3 * rank[a * npe + b] as usize;
+                                for i2 in 0..3 {
+                                    m[base + i2] += local.k[(3 * a + i2) * ndof + 3 * b + j];
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Apply homogeneous Dirichlet constraints to a Newton system `K du = r` by value
+/// changes only (the pattern is untouched): fixed rows and columns are zeroed, the
+/// diagonal set to `scale` (a typical diagonal magnitude, to keep the conditioning),
+/// and the right-hand side zeroed on fixed DOFs, so `du = 0` there. The result stays
+/// symmetric, so Cholesky still applies.
+pub fn apply_constraints(pattern: &Pattern, values: &mut [f64], rhs: &mut [f64], fixed: &[bool]) {
+    let diag_scale = {
+        let (mut s, mut n) = (0.0, 0usize);
+        for col in 0..pattern.n {
+            if let Some(p) = pattern.find(col, col) {
+                s += values[p].abs();
+                n += 1;
+            }
+        }
+        if n > 0 && s > 0.0 {
+            s / n as f64
+        } else {
+            1.0
+        }
+    };
+    for col in 0..pattern.n {
+        for p in pattern.col_ptr[col]..pattern.col_ptr[col + 1] {
+            let row = pattern.row_idx[p];
+            if fixed[col] || fixed[row] {
+                values[p] = if row == col { diag_scale } else { 0.0 };
+            }
+        }
+        if fixed[col] {
+            rhs[col] = 0.0;
+        }
+    }
+}

@@ -1,0 +1,238 @@
+//! The linear-solver seam: the only file that knows faer exists.
+//!
+//! A [`LinearSolver`] is built once per mesh from the sparsity [`Pattern`] and a
+//! fill-reducing ordering: the symbolic analysis (elimination tree, supernodes,
+//! factor pattern) is done here, once. Each Newton iteration then calls
+//! [`LinearSolver::factorize`] with new values in the same pattern (numeric
+//! refactorisation into the same storage) and [`LinearSolver::solve`].
+//!
+//! Methods:
+//! - [`Method::Cholesky`]: supernodal `L Lᵀ` of a symmetric positive definite matrix;
+//! - [`Method::Ldlt`]: supernodal `L D Lᵀ` of a symmetric (possibly indefinite) matrix;
+//! - [`Method::Lu`]: supernodal LU with partial pivoting (faer orders it with COLAMD
+//!   and takes no custom ordering) for non-symmetric matrices.
+//!
+//! The symmetric methods read only the lower triangle of the full pattern.
+//! Measured costs on this 2-core machine are in `../shared/solvers.md`: with a
+//! nested-dissection ordering, Cholesky is about 10× cheaper than LU.
+
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::cholesky::ldlt::factor::LdltRegularization;
+use faer::linalg::cholesky::llt::factor::LltRegularization;
+use faer::perm::Perm;
+use faer::sparse::linalg::cholesky::{
+    factorize_symbolic_cholesky, CholeskySymbolicParams, LdltRef, LltRef, SymbolicCholesky, SymmetricOrdering,
+};
+use faer::sparse::linalg::lu::{factorize_symbolic_lu, LuRef, LuSymbolicParams, NumericLu, SymbolicLu};
+use faer::sparse::linalg::SupernodalThreshold;
+use faer::sparse::{SparseColMatRef, SymbolicSparseColMat};
+use faer::{Conj, MatMut, Par, Side};
+
+use super::assembly::Pattern;
+
+/// Which factorisation to use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub enum Method {
+    Cholesky,
+    Ldlt,
+    Lu,
+}
+
+/// A failed factorisation: a recoverable numerical failure (the stepper answers it
+/// with a cutback), carrying the pivot where it happened.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum LinearError {
+    #[error("matrix is not positive definite (pivot {index} of the permuted matrix)")]
+    NotPositiveDefinite { index: usize },
+    #[error("matrix is singular (zero pivot {index})")]
+    Singular { index: usize },
+    #[error("linear solver: {0}")]
+    Internal(String),
+}
+
+enum Factor {
+    Cholesky { symbolic: SymbolicCholesky<usize>, l: Vec<f64> },
+    Ldlt { symbolic: SymbolicCholesky<usize>, l: Vec<f64> },
+    Lu { symbolic: SymbolicLu<usize>, numeric: NumericLu<usize, f64> },
+}
+
+/// Symbolic analysis + reusable numeric storage for one sparsity pattern.
+pub struct LinearSolver {
+    method: Method,
+    pattern: SymbolicSparseColMat<usize>,
+    factor: Factor,
+    buffer: MemBuffer,
+    factorized: bool,
+    par: Par,
+}
+
+/// Statistics of the symbolic analysis.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct FactorStats {
+    pub method: Method,
+    pub dofs: usize,
+    pub matrix_nonzeros: usize,
+    /// Non-zeros of the triangular factor (Cholesky/LDLT), or of L + U (LU, not
+    /// known before the numeric step: 0).
+    pub factor_nonzeros: usize,
+}
+
+impl LinearSolver {
+    /// Symbolic analysis of `pattern`. `ordering` is a fill-reducing forward
+    /// permutation of the DOFs (`perm[new] = old`), used by the symmetric methods;
+    /// `None` means faer's approximate minimum degree.
+    pub fn new(
+        pattern: &Pattern,
+        ordering: Option<&[usize]>,
+        method: Method,
+        threads: usize,
+    ) -> Result<Self, LinearError> {
+        let n = pattern.n;
+        let sym =
+            SymbolicSparseColMat::<usize>::new_checked(n, n, pattern.col_ptr.clone(), None, pattern.row_idx.clone());
+        let par = if threads > 1 { Par::rayon(threads) } else { Par::Seq };
+        let internal = |e: &dyn std::fmt::Debug| LinearError::Internal(format!("{e:?}"));
+        let perm = ordering.map(|fwd| {
+            let mut inv = vec![0usize; n];
+            for (new, &old) in fwd.iter().enumerate() {
+                inv[old] = new;
+            }
+            Perm::<usize>::new_checked(fwd.to_vec().into_boxed_slice(), inv.into_boxed_slice(), n)
+        });
+        let symmetric = |ord| {
+            let params = CholeskySymbolicParams {
+                supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
+                ..Default::default()
+            };
+            factorize_symbolic_cholesky(sym.as_ref(), Side::Lower, ord, params)
+        };
+        let ord = match &perm {
+            Some(p) => SymmetricOrdering::Custom(p.as_ref()),
+            None => SymmetricOrdering::Amd,
+        };
+        let (factor, req) = match method {
+            Method::Cholesky => {
+                let symbolic = symmetric(ord).map_err(|e| internal(&e))?;
+                let req = symbolic
+                    .factorize_numeric_llt_scratch::<f64>(par, Default::default())
+                    .or(symbolic.solve_in_place_scratch::<f64>(1, par));
+                let l = vec![0.0; symbolic.len_val()];
+                (Factor::Cholesky { symbolic, l }, req)
+            }
+            Method::Ldlt => {
+                let symbolic = symmetric(ord).map_err(|e| internal(&e))?;
+                let req = symbolic
+                    .factorize_numeric_ldlt_scratch::<f64>(par, Default::default())
+                    .or(symbolic.solve_in_place_scratch::<f64>(1, par));
+                let l = vec![0.0; symbolic.len_val()];
+                (Factor::Ldlt { symbolic, l }, req)
+            }
+            Method::Lu => {
+                let symbolic =
+                    factorize_symbolic_lu(sym.as_ref(), LuSymbolicParams::default()).map_err(|e| internal(&e))?;
+                let req = symbolic
+                    .factorize_numeric_lu_scratch::<f64>(par, Default::default())
+                    .or(symbolic.solve_in_place_scratch::<f64>(1, par));
+                (Factor::Lu { symbolic, numeric: NumericLu::new() }, req)
+            }
+        };
+        Ok(LinearSolver { method, pattern: sym, factor, buffer: MemBuffer::new(req), factorized: false, par })
+    }
+
+    pub fn stats(&self) -> FactorStats {
+        let factor_nonzeros = match &self.factor {
+            Factor::Cholesky { l, .. } | Factor::Ldlt { l, .. } => l.len(),
+            Factor::Lu { .. } => 0,
+        };
+        FactorStats {
+            method: self.method,
+            dofs: self.pattern.nrows(),
+            matrix_nonzeros: self.pattern.row_idx().len(),
+            factor_nonzeros,
+        }
+    }
+
+    /// Numeric factorisation of the matrix with `values` in the pattern's order.
+    pub fn factorize(&mut self, values: &[f64]) -> Result<(), LinearError> {
+        assert_eq!(values.len(), self.pattern.row_idx().len());
+        self.factorized = false;
+        let a = SparseColMatRef::new(self.pattern.as_ref(), values);
+        let stack = MemStack::new(&mut self.buffer);
+        let par = self.par;
+        match &mut self.factor {
+            Factor::Cholesky { symbolic, l } => {
+                symbolic
+                    .factorize_numeric_llt::<f64>(
+                        l,
+                        a,
+                        Side::Lower,
+                        LltRegularization::default(),
+                        par,
+                        stack,
+                        Default::default(),
+                    )
+                    .map_err(|e| match e {
+                        faer::linalg::cholesky::llt::factor::LltError::NonPositivePivot { index } => {
+                            LinearError::NotPositiveDefinite { index }
+                        }
+                    })?;
+            }
+            Factor::Ldlt { symbolic, l } => {
+                symbolic
+                    .factorize_numeric_ldlt::<f64>(
+                        l,
+                        a,
+                        Side::Lower,
+                        LdltRegularization::default(),
+                        par,
+                        stack,
+                        Default::default(),
+                    )
+                    .map_err(|e| match e {
+                        faer::linalg::cholesky::ldlt::factor::LdltError::ZeroPivot { index } => {
+                            LinearError::Singular { index }
+                        }
+                    })?;
+                // faer's LDLT does not report tiny or non-finite pivots; check them.
+                if !l.iter().all(|v| v.is_finite()) {
+                    return Err(LinearError::Singular { index: 0 });
+                }
+            }
+            Factor::Lu { symbolic, numeric } => {
+                symbolic.factorize_numeric_lu::<f64>(numeric, a, par, stack, Default::default()).map_err(
+                    |e| match e {
+                        faer::sparse::linalg::LuError::SymbolicSingular { index } => LinearError::Singular { index },
+                        other => LinearError::Internal(format!("{other:?}")),
+                    },
+                )?;
+            }
+        }
+        self.factorized = true;
+        Ok(())
+    }
+
+    /// Solve `A x = b` in place with the last factorisation.
+    pub fn solve(&mut self, rhs: &mut [f64]) -> Result<(), LinearError> {
+        if !self.factorized {
+            return Err(LinearError::Internal("solve called before a successful factorisation".into()));
+        }
+        let n = rhs.len();
+        let b = MatMut::from_column_major_slice_mut(rhs, n, 1);
+        let stack = MemStack::new(&mut self.buffer);
+        match &self.factor {
+            Factor::Cholesky { symbolic, l } => {
+                LltRef::new(symbolic, l).solve_in_place_with_conj(Conj::No, b, self.par, stack)
+            }
+            Factor::Ldlt { symbolic, l } => {
+                LdltRef::new(symbolic, l).solve_in_place_with_conj(Conj::No, b, self.par, stack)
+            }
+            Factor::Lu { symbolic, numeric } => {
+                LuRef::new_unchecked(symbolic, numeric).solve_in_place_with_conj(Conj::No, b, self.par, stack)
+            }
+        }
+        if !rhs.iter().all(|v| v.is_finite()) {
+            return Err(LinearError::Singular { index: 0 });
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,8 @@
+//! From mesh to solution: geometry cache, DOFs, assembly, the faer seam, solvers.
+
+pub mod assembly;
+pub mod dofs;
+pub mod elastic;
+pub mod geometry;
+pub mod linear;
+pub mod ordering;

@@ -1,0 +1,54 @@
+//! Fill-reducing ordering by nested dissection (METIS `NodeND`) on the node graph.
+//!
+//! The graph has one vertex per mesh node (its 3 DOFs are eliminated together), so
+//! METIS works on a graph 3× smaller than the matrix and the 3×3 blocks stay
+//! contiguous. METIS's `perm` array is the forward permutation (`perm[new] = old`);
+//! swapping `perm` and `iperm` is a silent 5× fill penalty (`../shared/solvers.md`).
+
+use super::assembly::NodeGraph;
+
+/// Nested-dissection forward permutation of the DOFs (`3 per node`), or `None` if
+/// METIS failed (the caller falls back to minimum degree).
+pub fn nested_dissection(graph: &NodeGraph) -> Option<Vec<usize>> {
+    let n = graph.n_nodes();
+    if n == 0 {
+        return Some(Vec::new());
+    }
+    // METIS wants the adjacency without self loops.
+    let mut xadj: Vec<metis_sys::idx_t> = Vec::with_capacity(n + 1);
+    let mut adjncy: Vec<metis_sys::idx_t> = Vec::with_capacity(graph.adj.len());
+    xadj.push(0);
+    for a in 0..n {
+        for &b in graph.neighbours(a) {
+            if b != a {
+                adjncy.push(b as metis_sys::idx_t);
+            }
+        }
+        xadj.push(adjncy.len() as metis_sys::idx_t);
+    }
+    let mut nvtxs = n as metis_sys::idx_t;
+    let mut perm = vec![0 as metis_sys::idx_t; n];
+    let mut iperm = vec![0 as metis_sys::idx_t; n];
+    // SAFETY: the arrays have the sizes METIS_NodeND documents (xadj n+1, adjncy
+    // xadj[n], perm and iperm n); null vwgt/options select unit weights and defaults.
+    let status = unsafe {
+        metis_sys::METIS_NodeND(
+            &mut nvtxs,
+            xadj.as_mut_ptr(),
+            adjncy.as_mut_ptr(),
+            std::ptr::null_mut(),
+            std::ptr::null_mut(),
+            perm.as_mut_ptr(),
+            iperm.as_mut_ptr(),
+        )
+    };
+    if status != metis_sys::rstatus_et_METIS_OK {
+        return None;
+    }
+    let mut dofs = Vec::with_capacity(3 * n);
+    for &node in &perm {
+        let node = node as usize;
+        dofs.extend([3 * node, 3 * node + 1, 3 * node + 2]);
+    }
+    Some(dofs)
+}
