@@ -1,0 +1,243 @@
+//! Finite-strain J2 plasticity: Hencky (logarithmic) elasticity, multiplicative
+//! split `F = Fe Fp`, isochoric plastic flow, exponential-map return.
+//!
+//! Source: J. C. Simo, CMAME 99 (1992) 61–112; E. A. de Souza Neto, D. Perić,
+//! D. R. J. Owen, *Computational Methods for Plasticity* (Wiley 2008), §14.4,
+//! Boxes 14.3–14.5. The theory is written out in `docs/theory.md`.
+//!
+//! State at a point: `Cp⁻¹ = Fp⁻¹ Fp⁻ᵀ` (symmetric, `det = 1`) and `ε̄p`.
+//!
+//! Update for a given `F` (all in the principal frame of the trial elastic left
+//! Cauchy–Green tensor):
+//! 1. `be_tr = F Cp⁻¹ Fᵀ = Σ x_A n_A ⊗ n_A`, trial log strains `ε_A = ½ ln x_A`;
+//! 2. Kirchhoff trial stress `τ_A = K tr ε + s_A`, `s = 2μ dev ε`, `q = √(3/2) |s|`;
+//! 3. if `q > σ_y(ε̄p_n)`, solve `q − 3μ Δγ − σ_y(ε̄p_n + Δγ) = 0` (bracketed Newton),
+//!    scale `s ← β s`, `β = 1 − 3μ Δγ / q`, `ε̄p ← ε̄p_n + Δγ`;
+//! 4. `be = Σ exp(2 ε^e_A) n_A ⊗ n_A` with `ε^e = tr ε / 3 + β dev ε`,
+//!    `Cp⁻¹ ← F⁻¹ be F⁻ᵀ`, `P = τ F⁻ᵀ`.
+//!
+//! Consistent tangent `A = ∂P/∂F`: `τ(be_tr)` is an isotropic tensor function with
+//! principal values `y_A(x)`; its derivative is
+//! `dτ = Σ_AB (∂y_A/∂x_B) (n_B · dbe · n_B) n_A⊗n_A + Σ_{A≠B} θ_AB (n_A · dbe · n_B) n_A⊗n_B`,
+//! `∂y_A/∂x_B = D_AB / (2 x_B)` with the principal consistent modulus
+//! `D = K 1⊗1 + 2μβ I_dev + 6μ² (Δγ/q − 1/(3μ + H)) N⊗N` (plastic; `N = s/|s|`), and
+//! `θ_AB = (y_A − y_B)/(x_A − x_B) = 2μβ (ε_A − ε_B)/(x_A − x_B)`, evaluated stably
+//! (it tends to `2μβ / (2 x_B)` for repeated eigenvalues). Then
+//! `dbe = dF Cp⁻¹ Fᵀ + F Cp⁻¹ dFᵀ` and `dP = dτ F⁻ᵀ − τ F⁻ᵀ dFᵀ F⁻ᵀ`. The update derives
+//! from an incremental potential, so `A` has major symmetry (tested).
+
+use nalgebra::{Matrix3, SymmetricEigen, Vector3};
+
+use super::hardening::Hardening;
+use super::IsotropicElastic;
+
+/// History at one material point.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PointState {
+    /// Inverse plastic right Cauchy–Green tensor `Cp⁻¹`.
+    pub cp_inv: Matrix3<f64>,
+    /// Equivalent plastic strain `ε̄p`.
+    pub eqps: f64,
+}
+
+impl Default for PointState {
+    fn default() -> Self {
+        PointState { cp_inv: Matrix3::identity(), eqps: 0.0 }
+    }
+}
+
+/// A failed update: a recoverable numerical failure (answered by a cutback).
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum MaterialFailure {
+    #[error("non-positive volume ratio J = {j:.3e} (inverted material point)")]
+    NonPositiveJ { j: f64 },
+    #[error("return map did not converge (residual {residual:.3e} MPa after {iterations} iterations)")]
+    ReturnMap { residual: f64, iterations: usize },
+}
+
+/// The result of an update.
+#[derive(Debug, Clone, Copy)]
+pub struct Response {
+    /// First Piola–Kirchhoff stress `P` (MPa).
+    pub p: Matrix3<f64>,
+    /// Kirchhoff stress `τ = J σ` (MPa).
+    pub tau: Matrix3<f64>,
+    /// `∂P_ij/∂F_kl` at `[3i + j][3k + l]` (MPa), if asked for.
+    pub tangent: [[f64; 9]; 9],
+    pub state: PointState,
+    /// Whether the step was plastic.
+    pub plastic: bool,
+    /// von Mises equivalent Kirchhoff stress after the return.
+    pub q: f64,
+}
+
+/// Finite-strain J2 elastoplasticity with Hencky elasticity.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct J2Hencky {
+    pub elastic: IsotropicElastic,
+    pub hardening: Hardening,
+}
+
+/// Tolerance of the scalar return map, relative to the flow stress.
+const RETURN_TOL: f64 = 1e-13;
+
+impl J2Hencky {
+    pub fn update(
+        &self,
+        f: &Matrix3<f64>,
+        state: &PointState,
+        want_tangent: bool,
+    ) -> Result<Response, MaterialFailure> {
+        let j = f.determinant();
+        if j.is_nan() || j <= 0.0 {
+            return Err(MaterialFailure::NonPositiveJ { j });
+        }
+        let mu = self.elastic.mu;
+        let kappa = self.elastic.bulk();
+        let be_tr = symmetrize(&(f * state.cp_inv * f.transpose()));
+        let eig = SymmetricEigen::new(be_tr);
+        let x = eig.eigenvalues;
+        if x.iter().any(|&v| v.is_nan() || v <= 0.0) {
+            return Err(MaterialFailure::NonPositiveJ { j });
+        }
+        let q_frame = eig.eigenvectors;
+        let eps: Vector3<f64> = x.map(|v| 0.5 * v.ln());
+        let tr = eps.sum();
+        let dev = eps.add_scalar(-tr / 3.0);
+        let s_tr = dev * (2.0 * mu);
+        let norm = s_tr.norm();
+        let q_tr = (1.5f64).sqrt() * norm;
+        let sy = self.hardening.flow_stress(state.eqps);
+
+        let (dgamma, plastic) =
+            if q_tr - sy > RETURN_TOL * sy { (self.return_map(q_tr, state.eqps)?, true) } else { (0.0, false) };
+        let beta = if plastic { 1.0 - 3.0 * mu * dgamma / q_tr } else { 1.0 };
+        let tau_p: Vector3<f64> = s_tr * beta + Vector3::repeat(kappa * tr);
+        let eps_e: Vector3<f64> = dev * beta + Vector3::repeat(tr / 3.0);
+
+        let tau = q_frame * Matrix3::from_diagonal(&tau_p) * q_frame.transpose();
+        let be = q_frame * Matrix3::from_diagonal(&eps_e.map(|e| (2.0 * e).exp())) * q_frame.transpose();
+        let f_inv = f.try_inverse().ok_or(MaterialFailure::NonPositiveJ { j })?;
+        let f_inv_t = f_inv.transpose();
+        let cp_inv = symmetrize(&(f_inv * be * f_inv_t));
+        let p = tau * f_inv_t;
+        let new_state = PointState { cp_inv, eqps: state.eqps + dgamma };
+
+        let mut tangent = [[0.0; 9]; 9];
+        if want_tangent {
+            // Principal consistent modulus D (3×3).
+            let mut d = Matrix3::from_element(kappa - 2.0 * mu * beta / 3.0);
+            for a in 0..3 {
+                d[(a, a)] += 2.0 * mu * beta;
+            }
+            if plastic {
+                let h = self.hardening.slope(state.eqps + dgamma);
+                let n_hat = s_tr / norm;
+                let c = 6.0 * mu * mu * (dgamma / q_tr - 1.0 / (3.0 * mu + h));
+                d += n_hat * n_hat.transpose() * c;
+            }
+            let mut dy_dx = Matrix3::zeros();
+            for a in 0..3 {
+                for b in 0..3 {
+                    dy_dx[(a, b)] = d[(a, b)] / (2.0 * x[b]);
+                }
+            }
+            let mut theta = Matrix3::zeros();
+            for a in 0..3 {
+                for b in 0..3 {
+                    if a != b {
+                        theta[(a, b)] = 2.0 * mu * beta * log_quotient(x[a], x[b]);
+                    }
+                }
+            }
+            let m = state.cp_inv * f.transpose(); // Cp⁻¹ Fᵀ
+            let qt = q_frame.transpose();
+            for k in 0..3 {
+                for l in 0..3 {
+                    // dF = e_k ⊗ e_l: (dF M)_ij = δ_ik M_lj.
+                    let mut df_m = Matrix3::zeros();
+                    for jj in 0..3 {
+                        df_m[(k, jj)] = m[(l, jj)];
+                    }
+                    let dbe = df_m + df_m.transpose();
+                    let dxp = qt * dbe * q_frame;
+                    let mut dyp = Matrix3::zeros();
+                    for a in 0..3 {
+                        for b in 0..3 {
+                            dyp[(a, b)] = if a == b {
+                                (0..3).map(|c| dy_dx[(a, c)] * dxp[(c, c)]).sum()
+                            } else {
+                                theta[(a, b)] * dxp[(a, b)]
+                            };
+                        }
+                    }
+                    let dtau = q_frame * dyp * qt;
+                    // d(F⁻ᵀ) = −F⁻ᵀ dFᵀ F⁻ᵀ, dFᵀ = e_l ⊗ e_k: (F⁻ᵀ e_l)(e_kᵀ F⁻ᵀ).
+                    let col = f_inv_t.column(l);
+                    let row = f_inv_t.row(k);
+                    let df_inv_t = -(col * row);
+                    let dp = dtau * f_inv_t + tau * df_inv_t;
+                    for i in 0..3 {
+                        for jj in 0..3 {
+                            tangent[3 * i + jj][3 * k + l] = dp[(i, jj)];
+                        }
+                    }
+                }
+            }
+        }
+        Ok(Response { p, tau, tangent, state: new_state, plastic, q: beta * q_tr })
+    }
+
+    /// Solve `r(Δγ) = q_tr − 3μ Δγ − σ_y(ε̄p_n + Δγ) = 0` on the bracket
+    /// `[0, q_tr / 3μ]` (r(0) > 0 > r(q_tr/3μ) for non-softening laws): Newton steps,
+    /// replaced by bisection whenever they leave the bracket.
+    fn return_map(&self, q_tr: f64, eqps_n: f64) -> Result<f64, MaterialFailure> {
+        let mu = self.elastic.mu;
+        let r = |dg: f64| q_tr - 3.0 * mu * dg - self.hardening.flow_stress(eqps_n + dg);
+        let (mut lo, mut hi) = (0.0, q_tr / (3.0 * mu));
+        let scale = self.hardening.flow_stress(eqps_n);
+        let mut dg = 0.0;
+        let mut res = r(dg);
+        for it in 0..200 {
+            if res.abs() <= RETURN_TOL * scale && it > 0 {
+                return Ok(dg);
+            }
+            if res > 0.0 {
+                lo = dg;
+            } else {
+                hi = dg;
+            }
+            let slope = 3.0 * mu + self.hardening.slope(eqps_n + dg);
+            let mut next = dg + res / slope;
+            if !(next > lo && next < hi) {
+                next = 0.5 * (lo + hi);
+            }
+            if next == dg {
+                return Ok(dg);
+            }
+            dg = next;
+            res = r(dg);
+        }
+        Err(MaterialFailure::ReturnMap { residual: res, iterations: 200 })
+    }
+}
+
+/// `(ln x_a − ln x_b) / (2 (x_a − x_b))`, stable as `x_a → x_b` (limit `1 / (2 x_b)`).
+fn log_quotient(xa: f64, xb: f64) -> f64 {
+    let t = (xa - xb) / xb;
+    if t.abs() < 1e-4 {
+        0.5 / xb * (1.0 - t / 2.0 + t * t / 3.0 - t * t * t / 4.0)
+    } else {
+        0.5 * (xa.ln() - xb.ln()) / (xa - xb)
+    }
+}
+
+fn symmetrize(m: &Matrix3<f64>) -> Matrix3<f64> {
+    (m + m.transpose()) * 0.5
+}
+
+/// von Mises equivalent of a stress tensor: `√(3/2) |dev σ|`.
+pub fn von_mises(s: &Matrix3<f64>) -> f64 {
+    let dev = s - Matrix3::identity() * (s.trace() / 3.0);
+    (1.5 * dev.norm_squared()).sqrt()
+}

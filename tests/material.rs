@@ -1,0 +1,208 @@
+//! Finite-strain J2 plasticity requirements (issue 3).
+
+use nalgebra::{Matrix3, Rotation3, Vector3};
+use triaxfem::material::j2::von_mises;
+use triaxfem::material::{Hardening, IsotropicElastic, J2Hencky, PointState};
+
+/// Cellulose acetate, spec §5: E = 4000 MPa, ν = 0.4, σ_y0 = 37 MPa, k = 2.4 MPa, n = 1.25.
+fn ca() -> J2Hencky {
+    J2Hencky {
+        elastic: IsotropicElastic::from_young_poisson(4000.0, 0.4),
+        hardening: Hardening::Ludwik { sigma_y0: 37.0, k: 2.4, n: 1.25 },
+    }
+}
+
+fn rotation() -> Matrix3<f64> {
+    *Rotation3::from_axis_angle(&nalgebra::Unit::new_normalize(Vector3::new(1.0, -2.0, 0.5)), 1.3).matrix()
+}
+
+/// Drive a point along `F(s) = exp(s G)`-like linear path in `steps` increments.
+fn drive(mat: &J2Hencky, f_end: &Matrix3<f64>, steps: usize) -> PointState {
+    let mut st = PointState::default();
+    for i in 1..=steps {
+        let s = i as f64 / steps as f64;
+        let f = Matrix3::identity() + (f_end - Matrix3::identity()) * s;
+        st = mat.update(&f, &st, false).unwrap().state;
+    }
+    st
+}
+
+/// Max relative difference between the analytic tangent and central differences
+/// of P (h = 1e-7 on F: truncation ~h² |P'''| and round-off ~1e-16 |P| / h, both
+/// below 1e-7 of |A| here), relative to the largest tangent entry.
+fn tangent_error(mat: &J2Hencky, f: &Matrix3<f64>, st: &PointState) -> f64 {
+    let r = mat.update(f, st, true).unwrap();
+    let h = 1e-7;
+    let mut max_a: f64 = 0.0;
+    let mut max_err: f64 = 0.0;
+    for k in 0..3 {
+        for l in 0..3 {
+            let mut fp = *f;
+            let mut fm = *f;
+            fp[(k, l)] += h;
+            fm[(k, l)] -= h;
+            let pp = mat.update(&fp, st, false).unwrap().p;
+            let pm = mat.update(&fm, st, false).unwrap().p;
+            for i in 0..3 {
+                for j in 0..3 {
+                    let fd = (pp[(i, j)] - pm[(i, j)]) / (2.0 * h);
+                    let a = r.tangent[3 * i + j][3 * k + l];
+                    max_a = max_a.max(a.abs());
+                    max_err = max_err.max((fd - a).abs());
+                }
+            }
+        }
+    }
+    max_err / max_a
+}
+
+/// Requirement: tangent = central FD of the stress to ≤ 1e-6 relative in the
+/// elastic range (with repeated eigenvalues at F = I), at first yield, and deep in
+/// the plastic range (ε̄p > 1) under a large rotation.
+#[test]
+fn tangent_matches_finite_differences_elastic_yield_and_deep_plastic() {
+    let mat = ca();
+    let st0 = PointState::default();
+    // Elastic, repeated eigenvalues (F = I) and a small general strain.
+    assert!(tangent_error(&mat, &Matrix3::identity(), &st0) < 1e-6);
+    let f_el = Matrix3::new(1.002, 0.001, 0.0, -0.0005, 0.999, 0.0008, 0.0003, 0.0, 1.001);
+    assert!(!mat.update(&f_el, &st0, false).unwrap().plastic);
+    assert!(tangent_error(&mat, &f_el, &st0) < 1e-6);
+    // First yield: uniaxial stretch just past σ_y0/E (≈ 0.93 %).
+    // Yield at ε1 − ε2 = σ_y0 / 2μ = 0.01295; take 0.0130.
+    let f_y = Matrix3::from_diagonal(&Vector3::new(0.0092f64.exp(), (-0.0038f64).exp(), (-0.0038f64).exp()));
+    let r = mat.update(&f_y, &st0, false).unwrap();
+    assert!(r.plastic && r.state.eqps < 1e-4, "eqps {}", r.state.eqps);
+    assert!(tangent_error(&mat, &f_y, &st0) < 1e-6);
+    // Deep plastic: compress to a log strain of −1.5, then rotate and strain a bit more.
+    let f_path = Matrix3::from_diagonal(&Vector3::new((-1.5f64).exp(), (0.75f64).exp(), (0.75f64).exp()));
+    let st = drive(&mat, &f_path, 200);
+    assert!(st.eqps > 1.0, "eqps {}", st.eqps);
+    let f_more = rotation() * Matrix3::new(0.98, 0.02, 0.0, 0.01, 1.01, 0.0, 0.0, 0.005, 1.0) * f_path;
+    let r = mat.update(&f_more, &st, false).unwrap();
+    assert!(r.plastic);
+    assert!(tangent_error(&mat, &f_more, &st) < 1e-6);
+    // Perfect plasticity and n < 1 as well.
+    for hardening in [Hardening::perfectly_plastic(37.0), Hardening::Ludwik { sigma_y0: 37.0, k: 40.0, n: 0.4 }] {
+        let m = J2Hencky { hardening, ..mat };
+        let st = drive(&m, &f_path, 200);
+        assert!(tangent_error(&m, &f_more, &st) < 1e-6, "{hardening:?}");
+    }
+}
+
+/// Requirement: the consistent tangent has major symmetry A_iJkL = A_kLiJ (the
+/// exponential-map return derives from an incremental potential), so the global
+/// system can use Cholesky/LDLT.
+#[test]
+fn tangent_has_major_symmetry() {
+    let mat = ca();
+    let f_path = Matrix3::from_diagonal(&Vector3::new(0.6, 1.2, 1.35));
+    let st = drive(&mat, &f_path, 50);
+    let f = rotation() * Matrix3::new(0.97, 0.03, 0.0, 0.01, 1.02, 0.01, 0.0, 0.0, 1.0) * f_path;
+    let r = mat.update(&f, &st, true).unwrap();
+    let max = r.tangent.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
+    for a in 0..9 {
+        for b in 0..9 {
+            assert!((r.tangent[a][b] - r.tangent[b][a]).abs() < 1e-10 * max, "({a},{b})");
+        }
+    }
+}
+
+/// Requirement (objectivity): superposing a rotation R on F gives P → R P,
+/// τ → R τ Rᵀ and leaves ε̄p and Cp⁻¹ unchanged.
+#[test]
+fn superposed_rotation_rotates_stress_and_leaves_history_unchanged() {
+    let mat = ca();
+    let f = Matrix3::new(0.8, 0.1, 0.05, -0.02, 1.1, 0.0, 0.03, 0.04, 1.15);
+    let st = drive(&mat, &Matrix3::from_diagonal(&Vector3::new(0.85, 1.05, 1.1)), 20);
+    let r1 = mat.update(&f, &st, false).unwrap();
+    let rot = rotation();
+    let r2 = mat.update(&(rot * f), &st, false).unwrap();
+    assert!(r1.plastic);
+    assert!((r2.p - rot * r1.p).norm() < 1e-10 * r1.p.norm());
+    assert!((r2.tau - rot * r1.tau * rot.transpose()).norm() < 1e-10 * r1.tau.norm());
+    assert!((r2.state.eqps - r1.state.eqps).abs() < 1e-14);
+    assert!((r2.state.cp_inv - r1.state.cp_inv).norm() < 1e-12);
+}
+
+/// Requirement: after a plastic step the yield function vanishes,
+/// |q − σ_y(ε̄p)| ≤ 1e-10 σ_y, and the plastic flow is isochoric, det Cp⁻¹ = det Fp⁻² = 1
+/// to 1e-12.
+#[test]
+fn return_map_is_consistent_and_isochoric() {
+    let mat = ca();
+    let mut st = PointState::default();
+    let f_end = Matrix3::new(0.5, 0.2, 0.0, 0.1, 1.3, 0.1, 0.0, -0.1, 1.4);
+    for i in 1..=40 {
+        let s = i as f64 / 40.0;
+        let f = Matrix3::identity() + (f_end - Matrix3::identity()) * s;
+        let r = mat.update(&f, &st, false).unwrap();
+        if r.plastic {
+            let sy = mat.hardening.flow_stress(r.state.eqps);
+            assert!((von_mises(&r.tau) - sy).abs() <= 1e-10 * sy, "step {i}");
+            assert!((r.state.cp_inv.determinant() - 1.0).abs() < 1e-12, "step {i}");
+        }
+        st = r.state;
+    }
+    assert!(st.eqps > 0.3);
+}
+
+/// Uniaxial Kirchhoff stress state `τ = diag(τ1, 0, 0)` in log strains, which is
+/// exact for this model (coaxial, additive in logarithmic strain):
+/// `ε1 = τ1/E + ε̄p`, `ε2 = ε3 = −ν τ1/E − ε̄p/2`, `τ1 = ± σ_y(ε̄p)` (tension +,
+/// compression −), so for any ε̄p the deformation `F = diag(e^ε1, e^ε2, e^ε2)` and the
+/// stress are known in closed form. Driving the material along that path in 50 steps
+/// must give τ1 to 1e-10 relative and τ2, τ3 below 1e-10 σ_y.
+fn check_uniaxial(mat: &J2Hencky, sign: f64, eqps_end: f64) {
+    let young =
+        mat.elastic.mu * (3.0 * mat.elastic.lambda + 2.0 * mat.elastic.mu) / (mat.elastic.lambda + mat.elastic.mu);
+    let nu = mat.elastic.lambda / (2.0 * (mat.elastic.lambda + mat.elastic.mu));
+    let mut st = PointState::default();
+    let steps = 50;
+    for i in 1..=steps {
+        let ep = eqps_end * i as f64 / steps as f64;
+        let tau1 = sign * mat.hardening.flow_stress(ep);
+        let e1 = tau1 / young + sign * ep;
+        let e2 = -nu * tau1 / young - sign * ep / 2.0;
+        let f = Matrix3::from_diagonal(&Vector3::new(e1.exp(), e2.exp(), e2.exp()));
+        let r = mat.update(&f, &st, false).unwrap();
+        let sy = mat.hardening.flow_stress(ep);
+        assert!((r.tau[(0, 0)] - tau1).abs() < 1e-10 * sy, "step {i}: τ1 {} vs {tau1}", r.tau[(0, 0)]);
+        assert!(r.tau[(1, 1)].abs() < 1e-10 * sy && r.tau[(2, 2)].abs() < 1e-10 * sy);
+        assert!((r.state.eqps - ep).abs() < 1e-12 * ep.max(1.0));
+        st = r.state;
+    }
+}
+
+/// Requirement: uniaxial tension and compression with linear hardening (E = 200 000,
+/// ν = 0.3, σ_y0 = 250, H = 1000 MPa) to ε̄p = 0.8 match the closed form above; the
+/// Cauchy stress is then τ1 / J with J = exp((1 − 2ν) τ1 / E).
+#[test]
+fn uniaxial_linear_hardening_matches_closed_form() {
+    let mat = J2Hencky {
+        elastic: IsotropicElastic::from_young_poisson(200_000.0, 0.3),
+        hardening: Hardening::Linear { sigma_y0: 250.0, h: 1000.0 },
+    };
+    check_uniaxial(&mat, 1.0, 0.8);
+    check_uniaxial(&mat, -1.0, 0.8);
+}
+
+/// Requirement: the Ludwik curve of CA (and of a strongly hardening n < 1 law)
+/// matches the closed-form uniaxial solution up to ε̄p = 1.5.
+#[test]
+fn uniaxial_ludwik_matches_closed_form() {
+    check_uniaxial(&ca(), -1.0, 1.5);
+    let m = J2Hencky { hardening: Hardening::Ludwik { sigma_y0: 37.0, k: 60.0, n: 0.35 }, ..ca() };
+    check_uniaxial(&m, 1.0, 1.5);
+}
+
+/// Requirement: a non-positive J is a typed failure, not a panic or NaN.
+#[test]
+fn inverted_point_is_a_typed_failure() {
+    let mat = ca();
+    let f = Matrix3::from_diagonal(&Vector3::new(-1.0, 1.0, 1.0));
+    assert!(matches!(
+        mat.update(&f, &PointState::default(), true),
+        Err(triaxfem::material::MaterialFailure::NonPositiveJ { .. })
+    ));
+}
