@@ -1,8 +1,15 @@
 #!/usr/bin/env python3
 """Generate the unit-radius sphere octant meshes shipped with triaxfem.
 
-One octant of the unit sphere, x, y, z >= 0, meshed with gmsh tetrahedra.
-Physical groups (the names triaxfem's MSH reader expects):
+The octant x, y, z >= 0 of the unit sphere is assembled from six copies of its
+fundamental domain S = {x >= y >= z >= 0, |x| <= 1} under the permutations of the
+coordinates. gmsh meshes S once; the copies are mirror images of it, so the octant
+mesh is exactly symmetric under every permutation of x, y, z. A symmetric loading
+ratio (5:5:5, 5:5:c, 5:b:b) then gives equal punch forces to round-off, as the
+physics says, instead of differing by the mesh's own asymmetry.
+
+Nodes on the internal planes x = y and y = z are snapped onto them and merged, so
+the copies are conforming. Physical groups (the names triaxfem's reader expects):
 
     dim 3  "particle"    the solid
     dim 2  "symmetry_x"  the flat face x = 0   (roller: u_x = 0)
@@ -10,16 +17,58 @@ Physical groups (the names triaxfem's MSH reader expects):
     dim 2  "symmetry_z"  the flat face z = 0   (roller: u_z = 0)
     dim 2  "curved"      the spherical surface (contact candidate for all punches)
 
-Second-order meshes place their mid-edge nodes on the OpenCASCADE geometry, i.e.
-on the true sphere (Mesh.SecondOrderLinear = 0).
+Second-order nodes of S are placed on the OpenCASCADE geometry
+(Mesh.SecondOrderLinear = 0), i.e. on the true sphere; permutations keep them there.
 
 Usage:  python3 meshes/octant.py NAME SIZE ORDER [--binary]
         e.g. python3 meshes/octant.py coarse 0.125 2
 """
+import itertools
 import math
 import sys
 
 import gmsh
+
+# gmsh Tet10 order: corners 0-3, then edges (0,1) (1,2) (2,0) (3,0) (3,2) (3,1).
+# Mirroring a cell (swapping corners 1 and 2) keeps it positively oriented with:
+TET_MIRROR = {4: [0, 2, 1, 3], 11: [0, 2, 1, 3, 6, 5, 4, 7, 9, 8]}
+TRI_TYPE = {4: 2, 11: 9}
+TOL = 1e-9
+
+
+def fundamental_domain():
+    """The cone x >= y >= z >= 0 (apex at the origin) cut by the unit sphere."""
+    occ = gmsh.model.occ
+    sphere = occ.addSphere(0, 0, 0, 1.0)
+    p = [occ.addPoint(*c) for c in [(0, 0, 0), (2, 0, 0), (2, 2, 0), (2, 2, 2)]]
+    lines = {}
+
+    def line(a, b):
+        key = tuple(sorted((a, b)))
+        if key not in lines:
+            lines[key] = occ.addLine(p[a], p[b])
+        tag = lines[key]
+        return tag if (a, b) == key else -tag
+
+    faces = []
+    for tri in [(0, 1, 2), (0, 2, 3), (0, 3, 1), (1, 3, 2)]:
+        loop = occ.addCurveLoop([line(tri[0], tri[1]), line(tri[1], tri[2]), line(tri[2], tri[0])])
+        faces.append(occ.addPlaneSurface([loop]))
+    cone = occ.addVolume([occ.addSurfaceLoop(faces)])
+    out, _ = occ.intersect([(3, sphere)], [(3, cone)])
+    occ.synchronize()
+    return out[0][1]
+
+
+def snap(x):
+    x = list(x)
+    if abs(x[2]) < TOL:
+        x[2] = 0.0
+    if abs(x[1] - x[2]) < TOL:
+        x[1] = x[2] = 0.5 * (x[1] + x[2])
+    if abs(x[0] - x[1]) < TOL:
+        x[0] = x[1] = 0.5 * (x[0] + x[1])
+    return tuple(x)
 
 
 def main(argv):
@@ -30,29 +79,8 @@ def main(argv):
     binary = "--binary" in argv[4:]
     gmsh.initialize()
     gmsh.option.setNumber("General.Terminal", 0)
-    gmsh.model.add("octant")
-    # angle1..angle2 is the latitude range, angle3 the longitude range.
-    vol = gmsh.model.occ.addSphere(0, 0, 0, 1.0, angle1=0.0, angle2=math.pi / 2,
-                                   angle3=math.pi / 2)
-    gmsh.model.occ.synchronize()
-
-    groups = {"symmetry_x": [], "symmetry_y": [], "symmetry_z": [], "curved": []}
-    for dim, tag in gmsh.model.getEntities(2):
-        cx, cy, cz = gmsh.model.occ.getCenterOfMass(dim, tag)
-        if abs(cx) < 1e-9:
-            groups["symmetry_x"].append(tag)
-        elif abs(cy) < 1e-9:
-            groups["symmetry_y"].append(tag)
-        elif abs(cz) < 1e-9:
-            groups["symmetry_z"].append(tag)
-        else:
-            groups["curved"].append(tag)
-    for key, tags in groups.items():
-        if len(tags) != 1:
-            raise SystemExit(f"expected exactly one surface for {key}, got {tags}")
-        gmsh.model.addPhysicalGroup(2, tags, name=key)
-    gmsh.model.addPhysicalGroup(3, [vol], name="particle")
-
+    gmsh.model.add("octant-fundamental")
+    vol = fundamental_domain()
     gmsh.option.setNumber("Mesh.MeshSizeMin", size)
     gmsh.option.setNumber("Mesh.MeshSizeMax", size)
     gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
@@ -61,19 +89,88 @@ def main(argv):
     gmsh.option.setNumber("Mesh.ElementOrder", order)
     gmsh.option.setNumber("Mesh.SecondOrderLinear", 0)
     gmsh.option.setNumber("Mesh.HighOrderOptimize", 0)
-    gmsh.option.setNumber("Mesh.MshFileVersion", 4.1)
-    gmsh.option.setNumber("Mesh.Binary", 1 if binary else 0)
     gmsh.option.setNumber("Mesh.RandomSeed", 1)
     gmsh.model.mesh.generate(3)
 
-    _, elem_tags, _ = gmsh.model.mesh.getElements(3)
-    n_tets = sum(len(t) for t in elem_tags)
-    node_tags, _, _ = gmsh.model.mesh.getNodes()
-    suffix = "" if order == 2 else f"-tet{4 if order == 1 else 10}"
+    tags, coords, _ = gmsh.model.mesh.getNodes()
+    pos = {int(t): snap(coords[3 * i:3 * i + 3]) for i, t in enumerate(tags)}
+    tet_type = 11 if order == 2 else 4
+    npe = 10 if order == 2 else 4
+    _, etags, enodes = gmsh.model.mesh.getElements(3, vol)
+    tets = [list(map(int, enodes[0][i * npe:(i + 1) * npe])) for i in range(len(etags[0]))]
+    # Boundary triangles of S on the plane z = 0 and on the sphere.
+    nf = 6 if order == 2 else 3
+    tri_sets = {"symmetry": [], "curved": []}
+    for dim, tag in gmsh.model.getEntities(2):
+        cx, cy, cz = gmsh.model.occ.getCenterOfMass(dim, tag)
+        if abs(cz) < 1e-9:
+            kind = "symmetry"
+        elif abs(math.sqrt(cx * cx + cy * cy + cz * cz) - 1.0) < 0.2 and abs(cx - cy) > 1e-6 and abs(cy - cz) > 1e-6:
+            kind = "curved"
+        else:
+            continue  # the internal planes x = y, y = z
+        _, ft, fn = gmsh.model.mesh.getElements(2, tag)
+        tri_sets[kind] += [list(map(int, fn[0][i * nf:(i + 1) * nf])) for i in range(len(ft[0]))]
+    gmsh.model.remove()
+
+    # Six copies: new coordinates x'_k = x_perm[k]; merge coincident nodes.
+    node_id = {}
+    node_xyz = []
+
+    def nid(x):
+        if x not in node_id:
+            node_id[x] = len(node_xyz) + 1
+            node_xyz.append(x)
+        return node_id[x]
+
+    cells = []
+    faces = {"symmetry_x": [], "symmetry_y": [], "symmetry_z": [], "curved": []}
+    for perm in itertools.permutations(range(3)):
+        sign = 1
+        for i in range(3):
+            for j in range(i + 1, 3):
+                if perm[i] > perm[j]:
+                    sign = -sign
+        mapped = {t: nid(tuple(x[perm[k]] for k in range(3))) for t, x in pos.items()}
+        for tet in tets:
+            c = [mapped[t] for t in tet]
+            if sign < 0:
+                c = [c[i] for i in TET_MIRROR[tet_type]]
+            cells.append(c)
+        for tri in tri_sets["curved"]:
+            faces["curved"].append([mapped[t] for t in tri])
+        # The face z = 0 of S lies, after the permutation, on the plane of the
+        # coordinate k with perm[k] = 2.
+        axis = "xyz"[perm.index(2)]
+        for tri in tri_sets["symmetry"]:
+            faces["symmetry_" + axis].append([mapped[t] for t in tri])
+
+    # Write through gmsh's own MSH 4.1 writer, as discrete entities.
+    gmsh.model.add("octant")
+    gmsh.model.addDiscreteEntity(3, 1)
+    surf_tags = {}
+    for i, key in enumerate(["symmetry_x", "symmetry_y", "symmetry_z", "curved"]):
+        surf_tags[key] = i + 1
+        gmsh.model.addDiscreteEntity(2, i + 1)
+    flat = [v for x in node_xyz for v in x]
+    gmsh.model.mesh.addNodes(3, 1, list(range(1, len(node_xyz) + 1)), flat)
+    etag = 1
+    for key, tris in faces.items():
+        gmsh.model.mesh.addElementsByType(surf_tags[key], TRI_TYPE[tet_type],
+                                          list(range(etag, etag + len(tris))), [n for t in tris for n in t])
+        etag += len(tris)
+    gmsh.model.mesh.addElementsByType(1, tet_type, list(range(etag, etag + len(cells))),
+                                      [n for c in cells for n in c])
+    for key, tag in surf_tags.items():
+        gmsh.model.addPhysicalGroup(2, [tag], name=key)
+    gmsh.model.addPhysicalGroup(3, [1], name="particle")
+    gmsh.option.setNumber("Mesh.MshFileVersion", 4.1)
+    gmsh.option.setNumber("Mesh.Binary", 1 if binary else 0)
+    suffix = "" if order == 2 else "-tet4"
     suffix += "-binary" if binary else ""
     out = f"octant-{name}{suffix}.msh"
     gmsh.write(out)
-    print(f"{out}: size {size}, order {order}, {n_tets} tetrahedra, {len(node_tags)} nodes,"
+    print(f"{out}: size {size}, order {order}, {len(cells)} tetrahedra, {len(node_xyz)} nodes,"
           f" gmsh {gmsh.__version__}")
     gmsh.finalize()
     return 0

@@ -11,7 +11,10 @@
 //! Data flows one way: [`mesh`] → [`solver::dofs`] → [`solver::assembly`] →
 //! [`solver::linear`] (the only module that knows faer) → output.
 
+pub mod config;
 pub mod contact;
 pub mod material;
 pub mod mesh;
+pub mod output;
+pub mod run;
 pub mod solver;

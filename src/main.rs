@@ -5,26 +5,98 @@ use std::time::Instant;
 
 use clap::{Parser, Subcommand};
 
+use triaxfem::config::{LoadRatio, MaterialParams};
 use triaxfem::material::IsotropicElastic;
 use triaxfem::mesh::{Mesh, SHIPPED};
+use triaxfem::run::{execute, RunConfig, RunError};
 use triaxfem::solver::assembly::apply_constraints;
 use triaxfem::solver::dofs::DofMap;
 use triaxfem::solver::elastic::ElasticProblem;
+use triaxfem::solver::finite::Element;
 use triaxfem::solver::linear::{LinearSolver, Method};
 use triaxfem::solver::ordering;
+use triaxfem::solver::stepper::Outcome;
 
 #[derive(Parser)]
 #[command(
     name = "triaxfem",
     version,
-    about = "Finite-element model of one particle in a triaxial cell (units: mm, N, MPa)"
+    about = "Finite-element model of one elastic-plastic particle in a triaxial cell (units: mm, N, MPa)",
+    args_conflicts_with_subcommands = true
 )]
 struct Cli {
     #[command(subcommand)]
     command: Option<Command>,
-    /// Loading ratio a:b:c of the x:y:z punch rates (e.g. 5:5:2).
+    #[command(flatten)]
+    run: RunArgs,
+}
+
+#[derive(clap::Args, Debug)]
+struct RunArgs {
+    /// Loading ratio a:b:c of the x:y:z punch rates (non-negative, at least one
+    /// positive, decimals allowed), e.g. 5:5:2. Punch i moves u_i = (r_i/r_max) u_dom.
     #[arg(long)]
     ratio: Option<String>,
+    /// Material preset: ca (cellulose acetate), ptfe, ca-paper1 (spec §5).
+    #[arg(long, default_value = "ca")]
+    material: String,
+    /// Young's modulus E (MPa), overrides the preset.
+    #[arg(long)]
+    young: Option<f64>,
+    /// Poisson's ratio ν, overrides the preset.
+    #[arg(long)]
+    nu: Option<f64>,
+    /// Initial yield stress σ_y0 (MPa), overrides the preset.
+    #[arg(long)]
+    sigma_y0: Option<f64>,
+    /// Ludwik hardening coefficient k (MPa): σ_y = σ_y0 + k ε̄p^n.
+    #[arg(long)]
+    k: Option<f64>,
+    /// Ludwik hardening exponent n.
+    #[arg(long)]
+    n: Option<f64>,
+    /// Particle radius R (mm), overrides the preset.
+    #[arg(long)]
+    radius: Option<f64>,
+    /// Mesh: coarse | medium | paper (shipped, embedded) or a path to a MSH 4.1 file
+    /// of the unit octant.
+    #[arg(long, default_value = triaxfem::mesh::DEFAULT_MESH)]
+    mesh: String,
+    /// Stop when the relative density D = V_p / V_c reaches this value.
+    #[arg(long, default_value_t = 0.95)]
+    until_density: f64,
+    /// Stop when the dominant engineering strain u_dom / R reaches this value.
+    #[arg(long)]
+    max_strain: Option<f64>,
+    /// Stop when any whole-particle punch force reaches this value (N).
+    #[arg(long)]
+    max_force: Option<f64>,
+    /// Number of load steps aimed for (adaptive: steps grow when Newton converges
+    /// easily and are cut back on failure).
+    #[arg(long, default_value_t = 40)]
+    steps: usize,
+    /// Output directory (default results/<ratio>-<material>-<mesh>/).
+    #[arg(long)]
+    out: Option<std::path::PathBuf>,
+    /// Remove the punches whose ratio entry is zero (e.g. 0:0:1 is uniaxial
+    /// unconfined compression); without it a zero entry holds that punch still.
+    #[arg(long)]
+    unconfined: bool,
+    /// Threads for assembly and factorisation (results do not depend on it).
+    #[arg(long, default_value_t = 1)]
+    threads: usize,
+    /// Element technology: mean-dilatation (locking-free, default) or standard.
+    #[arg(long, value_enum, default_value = "mean-dilatation")]
+    element: ElementArg,
+    /// No progress output.
+    #[arg(long)]
+    quiet: bool,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+enum ElementArg {
+    MeanDilatation,
+    Standard,
 }
 
 #[derive(Subcommand)]
@@ -44,27 +116,136 @@ enum Command {
     },
 }
 
+/// Exit codes: 0 success, 1 internal error, 2 bad input, 3 run ended incomplete.
+const EXIT_INPUT: u8 = 2;
+const EXIT_INCOMPLETE: u8 = 3;
+
 fn load_mesh(spec: &str, radius: f64) -> Result<Mesh, String> {
-    match Mesh::shipped(spec, radius) {
-        Some(r) => r.map_err(|e| e.to_string()),
-        None => Mesh::load(std::path::Path::new(spec), radius).map_err(|e| e.to_string()),
-    }
+    triaxfem::run::load_mesh(spec, radius).map_err(|e| e.to_string())
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    let result = match (cli.command, cli.ratio) {
-        (Some(Command::Mesh { mesh }), _) => mesh_info(&mesh),
-        (Some(Command::BenchLinear { all_methods }), _) => bench_linear(all_methods),
-        (None, Some(_)) => Err("the triaxial run (--ratio) is not implemented yet; see issue 4".to_string()),
-        (None, None) => Err("nothing to do: give --ratio a:b:c or a subcommand (see --help)".to_string()),
+    let result = match cli.command {
+        Some(Command::Mesh { mesh }) => mesh_info(&mesh).map_err(|e| (EXIT_INPUT, e)),
+        Some(Command::BenchLinear { all_methods }) => bench_linear(all_methods).map_err(|e| (1, e)),
+        None => run_case(&cli.run),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
+        Err((code, e)) => {
             eprintln!("error: {e}");
-            ExitCode::from(2)
+            ExitCode::from(code)
         }
+    }
+}
+
+fn build_config(a: &RunArgs) -> Result<RunConfig, String> {
+    let Some(ratio) = &a.ratio else {
+        return Err("nothing to do: give --ratio a:b:c (e.g. 5:5:2) or a subcommand (see --help)".into());
+    };
+    let ratio: LoadRatio = ratio.parse().map_err(|e: triaxfem::config::InputError| e.to_string())?;
+    let mut m = MaterialParams::preset(&a.material).map_err(|e| e.to_string())?;
+    if let Some(v) = a.young {
+        m.young = v;
+    }
+    if let Some(v) = a.nu {
+        m.nu = v;
+    }
+    if let Some(v) = a.sigma_y0 {
+        m.sigma_y0 = v;
+    }
+    if let Some(v) = a.k {
+        m.k = v;
+    }
+    if let Some(v) = a.n {
+        m.n = v;
+    }
+    if let Some(v) = a.radius {
+        m.radius = v;
+    }
+    let out = a.out.clone().unwrap_or_else(|| RunConfig::default_out(&ratio, &a.material, &a.mesh, a.unconfined));
+    let config = RunConfig {
+        ratio,
+        material: m,
+        mesh: a.mesh.clone(),
+        until_density: Some(a.until_density),
+        max_strain: a.max_strain,
+        max_force: a.max_force,
+        steps: a.steps,
+        out,
+        unconfined: a.unconfined,
+        threads: a.threads.max(1),
+        element: match a.element {
+            ElementArg::MeanDilatation => Element::MeanDilatation,
+            ElementArg::Standard => Element::Standard,
+        },
+        quiet: a.quiet,
+    };
+    config.validate().map_err(|e| e.to_string())?;
+    Ok(config)
+}
+
+fn run_case(a: &RunArgs) -> Result<(), (u8, String)> {
+    let config = build_config(a).map_err(|e| (EXIT_INPUT, e))?;
+    if config.threads > 1 {
+        // Assembly uses the global pool; ignore an already-initialised pool.
+        let _ = rayon::ThreadPoolBuilder::new().num_threads(config.threads).build_global();
+    } else {
+        let _ = rayon::ThreadPoolBuilder::new().num_threads(1).build_global();
+    }
+    let started = Instant::now();
+    let quiet = config.quiet;
+    if !quiet {
+        eprintln!(
+            "triaxfem: ratio {} ({}), material {}, mesh {}, until D = {} → {}",
+            config.ratio,
+            if config.unconfined { "unconfined" } else { "confined" },
+            config.material.name,
+            config.mesh,
+            a.until_density,
+            config.out.display()
+        );
+    }
+    let result = execute(&config, |rec, counters| {
+        if !quiet {
+            eprintln!(
+                "step {:4}  strain {:.4} {:.4} {:.4}  D {:.4}  F {:8.2} {:8.2} {:8.2} N  newton {:2}  cutbacks {}  {:.1} s",
+                rec.step,
+                rec.strain[0],
+                rec.strain[1],
+                rec.strain[2],
+                rec.relative_density,
+                rec.force[0],
+                rec.force[1],
+                rec.force[2],
+                rec.newton_iterations,
+                counters.cutbacks,
+                started.elapsed().as_secs_f64()
+            );
+        }
+        true
+    });
+    match result {
+        Err(e) => {
+            let code = match e {
+                RunError::Input(_) | RunError::Mesh(_) | RunError::Output { .. } => EXIT_INPUT,
+                RunError::Solver(_) => 1,
+            };
+            Err((code, e.to_string()))
+        }
+        Ok(r) => match r.outcome {
+            Outcome::Completed { reason } => {
+                if !quiet {
+                    eprintln!("done: {reason}; results in {}", r.out.display());
+                }
+                Ok(())
+            }
+            Outcome::Incomplete { reason } => Err((
+                EXIT_INCOMPLETE,
+                format!("run incomplete: {reason}; partial history in {}", r.out.join("history.csv").display()),
+            )),
+        },
     }
 }
 

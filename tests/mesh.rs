@@ -34,7 +34,7 @@ fn paper_mesh_volume_matches_the_octant_to_1e_5() {
 /// about 16 000 tetrahedra) and all four boundary groups.
 #[test]
 fn shipped_meshes_load_with_all_groups() {
-    for (name, min, max) in [("coarse", 1000, 2500), ("medium", 3500, 7000), ("paper", 15000, 17000)] {
+    for (name, min, max) in [("coarse", 1500, 2500), ("medium", 4500, 7000), ("paper", 15000, 17000)] {
         let mesh = Mesh::shipped(name, 1.0).unwrap().unwrap();
         assert_eq!(mesh.kind, CellKind::Tet10);
         assert!((min..max).contains(&mesh.n_cells()), "{name}: {} cells", mesh.n_cells());
@@ -112,6 +112,31 @@ fn load_errors_name_the_file() {
 
 fn coarse_text() -> String {
     String::from_utf8(read("octant-coarse.msh")).unwrap()
+}
+
+/// Replace the coordinate line of the node with gmsh tag `tag` in an ASCII file.
+fn edit_node(text: &str, tag: usize, coords: &str) -> String {
+    let lines: Vec<&str> = text.lines().collect();
+    let start = lines.iter().position(|l| *l == "$Nodes").unwrap();
+    let mut i = start + 2;
+    loop {
+        let head: Vec<usize> = lines[i].split_whitespace().map(|v| v.parse().unwrap()).collect();
+        let n = head[3];
+        let tags: Vec<usize> = lines[i + 1..i + 1 + n].iter().map(|l| l.trim().parse().unwrap()).collect();
+        if let Some(k) = tags.iter().position(|&t| t == tag) {
+            let mut out: Vec<String> = lines.iter().map(|s| s.to_string()).collect();
+            out[i + 1 + n + k] = coords.to_string();
+            return out.join("\n") + "\n";
+        }
+        i += 1 + 2 * n;
+    }
+}
+
+/// Coordinates of the node with gmsh tag `tag` in the shipped coarse mesh.
+fn node_xyz(tag: u64) -> [f64; 3] {
+    let m = load_bytes(&read("octant-coarse.msh")).unwrap();
+    let i = m.node_tags.iter().position(|&t| t == tag).unwrap();
+    m.coords[i]
 }
 
 /// Replace the line `n` lines after the line that starts with `marker`.
@@ -223,13 +248,12 @@ fn rejects_inverted_element() {
 
 #[test]
 fn rejects_a_mesh_that_is_not_an_octant() {
-    // Move the first node (a geometry point at (0,0,1)) below the z = 0 plane.
-    let t = coarse_text();
-    let t = edit_line_after(&t, "$Nodes", 4, |_| "0 0 -0.5".into());
+    // Move node 1 below the z = 0 plane.
+    let t = edit_node(&coarse_text(), 1, "0.1 0.1 -0.5");
     let msg = err_text(t.as_bytes());
     assert!(
         msg.starts_with(
-            "not an octant of the unit sphere: node 1 at (0.000000, 0.000000, -0.500000) has a negative coordinate"
+            "not an octant of the unit sphere: node 1 at (0.100000, 0.100000, -0.500000) has a negative coordinate"
         ),
         "{msg}"
     );
@@ -259,9 +283,12 @@ fn rejects_a_mesh_that_is_not_an_octant() {
 
 #[test]
 fn rejects_a_node_of_the_curved_group_off_the_sphere() {
-    let t = coarse_text();
-    // The second geometry point (0,1,0) is on the curved surface; pull it inwards.
-    let t = edit_line_after(&t, "$Nodes", 7, |_| "0 0.9 0".into());
+    // Pull a node of the curved surface inwards by 10 %.
+    let mesh = load_bytes(&read("octant-coarse.msh")).unwrap();
+    let on_sphere = mesh.group_nodes(BoundaryGroup::Curved)[0];
+    let tag = mesh.node_tags[on_sphere];
+    let x = node_xyz(tag);
+    let t = edit_node(&coarse_text(), tag as usize, &format!("{} {} {}", 0.9 * x[0], 0.9 * x[1], 0.9 * x[2]));
     let msg = err_text(t.as_bytes());
     assert!(msg.contains("is in group 'curved' but off the unit sphere"), "{msg}");
 }
@@ -292,7 +319,7 @@ fn rejects_truncated_files() {
 #[test]
 fn rejects_huge_counts_without_allocating() {
     let t = coarse_text();
-    let t = edit_line_after(&t, "$Nodes", 1, |_| "15 99999999999999 1 99999999999999".into());
+    let t = edit_line_after(&t, "$Nodes", 1, |_| "5 99999999999999 1 99999999999999".into());
     let msg = err_text(t.as_bytes());
     assert!(msg.contains("node count 99999999999999 is larger than the rest of the file can hold"), "{msg}");
 }

@@ -1,1 +1,269 @@
-//! Rigid frictionless punches (issue 4; not yet implemented).
+//! Rigid, flat, frictionless punches on the curved surface, by an augmented
+//! Lagrangian at three points per face.
+//!
+//! Punch `i` is the plane `x_i = h_i = R − u_i` (current coordinates), pushing in
+//! `−e_i`. At a contact point of a curved face with current position `x`, the gap is
+//! `g_i = h_i − x_i` (negative = penetration), and the contact pressure (force per
+//! *reference* area) is `p_i = ⟨λ_i − ε g_i⟩`, `⟨·⟩ = max(·, 0)`, with the penalty `ε`
+//! (MPa/mm) and the point's multiplier `λ_i`. This is the gradient of
+//! `Π_c = Σ_k W_k ⟨λ − ε g⟩² / 2ε`, so the contact tangent is symmetric:
+//! `R_{a,i} += p_i N_a W_k`, `K_{a i, b i} += ε H(p_i) N_a N_b W_k`, where `W_k` is the
+//! point's reference area weight. After each converged Newton solve the
+//! multipliers are updated, `λ ← p` (Uzawa), until the largest penetration is below
+//! the tolerance.
+//!
+//! Choice of points (measured, see docs/theory.md): the three points of the
+//! degree-2 rule, `(1/6, 1/6)`, `(2/3, 1/6)`, `(1/6, 2/3)`. A nodal sign test is
+//! ambiguous on 6-node triangles (the consistent weights `∫ N_a dA` vanish at the
+//! corners) — with positive lumped nodal weights the corner nodes lift off inside
+//! the patch (gaps up to 6e-4 R were measured); six points per face over-constrain
+//! the surface (about two nodal DOFs per face), leaving interior points without
+//! pressure. With three points every point inside the patch carries pressure.
+//!
+//! Every curved face is a candidate for all three punches (at large strain a
+//! region near a cell edge touches two punches at once).
+
+use crate::mesh::element::triangle_shape;
+use crate::mesh::quadrature;
+use crate::mesh::{BoundaryGroup, Mesh};
+use crate::solver::assembly::Pattern;
+
+/// Degree of the face rule that places the contact points (3 points).
+pub const FACE_RULE_DEGREE: usize = 2;
+
+/// Geometry of the contact candidates: the curved faces and their contact points.
+#[derive(Debug, Clone)]
+pub struct ContactSurface {
+    nodes_per_face: usize,
+    /// Node ids of each curved face.
+    faces: Vec<usize>,
+    /// Shape values and reference gradients at the contact points of a face.
+    shape: Vec<[f64; 6]>,
+    shape_grads: Vec<[[f64; 2]; 6]>,
+    rule_weights: Vec<f64>,
+    /// `[face][q]` reference area weights `W = w_q |∂X/∂ξ × ∂X/∂η|`.
+    weights: Vec<f64>,
+    /// Pattern positions of the diagonal-component blocks of every face node pair:
+    /// `pos[(face · n + a) · n + b][i]` is entry (3 node_a + i, 3 node_b + i).
+    pos: Vec<[usize; 3]>,
+}
+
+/// Contact result for the current state (octant values).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ContactSummary {
+    /// Punch forces on the octant (N).
+    pub force: [f64; 3],
+    /// Current contact area on the octant (mm²): the current area weights of the
+    /// active contact points.
+    pub area: [f64; 3],
+    /// Largest penetration over all points and punches (mm, ≥ 0).
+    pub max_penetration: f64,
+    /// Active (point, punch) pairs.
+    pub active: usize,
+    /// Order-independent fingerprint of the active set.
+    pub signature: u64,
+}
+
+/// The three punches: current plane positions `h_i` and which are present.
+#[derive(Debug, Clone, Copy)]
+pub struct Punches {
+    pub position: [f64; 3],
+    pub present: [bool; 3],
+}
+
+impl ContactSurface {
+    pub fn new(mesh: &Mesh, pattern: &Pattern) -> Self {
+        let nf = mesh.kind.face_nodes();
+        let rule = quadrature::triangle(FACE_RULE_DEGREE);
+        let (shape, shape_grads): (Vec<_>, Vec<_>) = rule.points.iter().map(|&xi| triangle_shape(nf, xi)).unzip();
+        let mut faces = Vec::new();
+        let mut weights = Vec::new();
+        let mut pos = Vec::new();
+        for f in 0..mesh.n_faces() {
+            if mesh.face_groups[f] != BoundaryGroup::Curved {
+                continue;
+            }
+            let nodes = mesh.face(f);
+            faces.extend_from_slice(nodes);
+            for q in 0..rule.len() {
+                let (t1, t2, _) = tangents(nf, nodes, &shape[q], &shape_grads[q], |n| mesh.coords[n]);
+                weights.push(rule.weights[q] * norm(cross(t1, t2)));
+            }
+            for &na in nodes {
+                for &nb in nodes {
+                    pos.push([0, 1, 2].map(|i| pattern.find(3 * na + i, 3 * nb + i).expect("face nodes share a cell")));
+                }
+            }
+        }
+        ContactSurface { nodes_per_face: nf, faces, shape, shape_grads, rule_weights: rule.weights, weights, pos }
+    }
+
+    pub fn n_faces(&self) -> usize {
+        self.faces.len() / self.nodes_per_face
+    }
+
+    /// Number of contact points.
+    pub fn n_points(&self) -> usize {
+        self.weights.len()
+    }
+
+    /// Total reference area of the curved surface (mm²).
+    pub fn total_weight(&self) -> f64 {
+        self.weights.iter().sum()
+    }
+
+    fn face(&self, f: usize) -> &[usize] {
+        &self.faces[f * self.nodes_per_face..(f + 1) * self.nodes_per_face]
+    }
+
+    fn point(&self, f: usize, q: usize, coords: &[[f64; 3]], u: &[f64]) -> [f64; 3] {
+        let mut x = [0.0; 3];
+        for (a, &n) in self.face(f).iter().enumerate() {
+            for d in 0..3 {
+                x[d] += self.shape[q][a] * (coords[n][d] + u[3 * n + d]);
+            }
+        }
+        x
+    }
+
+    /// Add the contact residual (and tangent, if `matrix` is given) to the global
+    /// arrays and summarise the contact state. `multipliers` has one `[λ_x, λ_y, λ_z]`
+    /// per contact point.
+    #[allow(clippy::too_many_arguments)]
+    pub fn assemble(
+        &self,
+        coords: &[[f64; 3]],
+        u: &[f64],
+        punches: &Punches,
+        penalty: f64,
+        multipliers: &[[f64; 3]],
+        mut matrix: Option<&mut [f64]>,
+        residual: &mut [f64],
+    ) -> ContactSummary {
+        let nf = self.nodes_per_face;
+        let nq = self.shape.len();
+        let mut s = ContactSummary::default();
+        for f in 0..self.n_faces() {
+            let nodes = self.face(f);
+            for q in 0..nq {
+                let k = f * nq + q;
+                let x = self.point(f, q, coords, u);
+                for i in 0..3 {
+                    if !punches.present[i] {
+                        continue;
+                    }
+                    let gap = punches.position[i] - x[i];
+                    s.max_penetration = s.max_penetration.max(-gap);
+                    let p = multipliers[k][i] - penalty * gap;
+                    if p <= 0.0 {
+                        continue;
+                    }
+                    let w = self.weights[k];
+                    s.force[i] += p * w;
+                    s.active += 1;
+                    s.signature = s.signature.wrapping_add(mix((3 * k + i) as u64));
+                    let (t1, t2, _) = tangents(nf, nodes, &self.shape[q], &self.shape_grads[q], |n| {
+                        add(coords[n], &u[3 * n..3 * n + 3])
+                    });
+                    s.area[i] += self.rule_weights[q] * norm(cross(t1, t2));
+                    for (a, &na) in nodes.iter().enumerate() {
+                        residual[3 * na + i] += p * self.shape[q][a] * w;
+                    }
+                    if let Some(m) = matrix.as_deref_mut() {
+                        for a in 0..nf {
+                            for b in 0..nf {
+                                m[self.pos[(f * nf + a) * nf + b][i]] +=
+                                    penalty * self.shape[q][a] * self.shape[q][b] * w;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        s
+    }
+
+    /// Uzawa update `λ ← ⟨λ − ε g⟩` at every point.
+    pub fn update_multipliers(
+        &self,
+        coords: &[[f64; 3]],
+        u: &[f64],
+        punches: &Punches,
+        penalty: f64,
+        multipliers: &mut [[f64; 3]],
+    ) {
+        let p = self.pressures(coords, u, punches, penalty, multipliers);
+        multipliers.copy_from_slice(&p);
+    }
+
+    /// Contact pressure (per reference area, MPa) of every contact point and punch.
+    pub fn pressures(
+        &self,
+        coords: &[[f64; 3]],
+        u: &[f64],
+        punches: &Punches,
+        penalty: f64,
+        multipliers: &[[f64; 3]],
+    ) -> Vec<[f64; 3]> {
+        let nq = self.shape.len();
+        let mut out = vec![[0.0; 3]; self.n_points()];
+        for f in 0..self.n_faces() {
+            for q in 0..nq {
+                let k = f * nq + q;
+                let x = self.point(f, q, coords, u);
+                for i in 0..3 {
+                    if punches.present[i] {
+                        out[k][i] = (multipliers[k][i] - penalty * (punches.position[i] - x[i])).max(0.0);
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    /// Current positions of all contact points.
+    pub fn positions(&self, coords: &[[f64; 3]], u: &[f64]) -> Vec<[f64; 3]> {
+        let nq = self.shape.len();
+        (0..self.n_faces())
+            .flat_map(|f| (0..nq).map(move |q| (f, q)))
+            .map(|(f, q)| self.point(f, q, coords, u))
+            .collect()
+    }
+}
+
+fn mix(mut z: u64) -> u64 {
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+fn add(x: [f64; 3], u: &[f64]) -> [f64; 3] {
+    [x[0] + u[0], x[1] + u[1], x[2] + u[2]]
+}
+
+fn tangents(
+    nf: usize,
+    nodes: &[usize],
+    n: &[f64; 6],
+    g: &[[f64; 2]; 6],
+    x_of: impl Fn(usize) -> [f64; 3],
+) -> ([f64; 3], [f64; 3], [f64; 3]) {
+    let (mut t1, mut t2, mut x) = ([0.0; 3], [0.0; 3], [0.0; 3]);
+    for a in 0..nf {
+        let xa = x_of(nodes[a]);
+        for d in 0..3 {
+            t1[d] += xa[d] * g[a][0];
+            t2[d] += xa[d] * g[a][1];
+            x[d] += xa[d] * n[a];
+        }
+    }
+    (t1, t2, x)
+}
+
+fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+}
+
+fn norm(a: [f64; 3]) -> f64 {
+    (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt()
+}

@@ -3,6 +3,8 @@
 pub mod assembly;
 pub mod dofs;
 pub mod elastic;
+pub mod finite;
 pub mod geometry;
 pub mod linear;
 pub mod ordering;
+pub mod stepper;

@@ -1,0 +1,156 @@
+//! Validated run inputs: loading ratios, materials, run options. Raw values from the
+//! command line or a file become these types once, at the edge; past here they are
+//! trusted.
+
+use std::fmt;
+use std::str::FromStr;
+
+use crate::material::{Hardening, IsotropicElastic, J2Hencky};
+
+/// A loading ratio `a:b:c` of the x:y:z punch rates.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct LoadRatio {
+    pub r: [f64; 3],
+}
+
+/// Why an input was rejected (one line, naming the value).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum InputError {
+    #[error("invalid ratio '{value}': {why}")]
+    Ratio { value: String, why: &'static str },
+    #[error("invalid material: {name} = {value} ({why})")]
+    Material { name: &'static str, value: f64, why: &'static str },
+    #[error("unknown material '{0}' (choose ca, ptfe or ca-paper1)")]
+    UnknownMaterial(String),
+    #[error("invalid option --{name} {value}: {why}")]
+    Option { name: &'static str, value: String, why: &'static str },
+}
+
+impl LoadRatio {
+    /// Largest entry (the dominant axis's rate).
+    pub fn max(&self) -> f64 {
+        self.r.iter().cloned().fold(0.0, f64::max)
+    }
+
+    /// Punch displacement fractions `r_i / r_max`.
+    pub fn fractions(&self) -> [f64; 3] {
+        let m = self.max();
+        [self.r[0] / m, self.r[1] / m, self.r[2] / m]
+    }
+
+    /// The dominant axis (largest entry; the first of equal ones).
+    pub fn dominant(&self) -> usize {
+        let m = self.max();
+        (0..3).find(|&i| self.r[i] == m).unwrap_or(0)
+    }
+
+    /// A file-name friendly label, `5-5-2`.
+    pub fn label(&self) -> String {
+        self.r.iter().map(|v| fmt_num(*v)).collect::<Vec<_>>().join("-")
+    }
+
+    /// The nine ratios of Paper III (thesis Table 3).
+    pub fn paper3() -> Vec<LoadRatio> {
+        ["5:5:5", "5:5:4", "5:5:3", "5:5:2", "5:5:1", "5:4:4", "5:3:3", "5:2:2", "5:1:1"]
+            .iter()
+            .map(|s| s.parse().expect("valid"))
+            .collect()
+    }
+}
+
+fn fmt_num(v: f64) -> String {
+    if v.fract() == 0.0 && v.abs() < 1e15 {
+        format!("{}", v as i64)
+    } else {
+        format!("{v}")
+    }
+}
+
+impl fmt::Display for LoadRatio {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}", self.r.iter().map(|v| fmt_num(*v)).collect::<Vec<_>>().join(":"))
+    }
+}
+
+impl FromStr for LoadRatio {
+    type Err = InputError;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        let bad = |why| InputError::Ratio { value: s.to_string(), why };
+        let parts: Vec<&str> = s.trim().split(':').collect();
+        if parts.len() != 3 {
+            return Err(bad("expected three numbers a:b:c (x:y:z), e.g. 5:5:2"));
+        }
+        let mut r = [0.0; 3];
+        for (i, p) in parts.iter().enumerate() {
+            let v: f64 = p.trim().parse().map_err(|_| bad("each entry must be a number"))?;
+            if !v.is_finite() {
+                return Err(bad("entries must be finite"));
+            }
+            if v < 0.0 {
+                return Err(bad("entries must be non-negative"));
+            }
+            r[i] = v;
+        }
+        if r.iter().all(|&v| v == 0.0) {
+            return Err(bad("at least one entry must be positive"));
+        }
+        Ok(LoadRatio { r })
+    }
+}
+
+/// Material and particle parameters (MPa, mm).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct MaterialParams {
+    pub name: String,
+    /// Young's modulus E (MPa).
+    pub young: f64,
+    /// Poisson's ratio ν.
+    pub nu: f64,
+    /// Initial yield stress σ_y0 (MPa).
+    pub sigma_y0: f64,
+    /// Ludwik hardening coefficient k (MPa).
+    pub k: f64,
+    /// Ludwik hardening exponent n.
+    pub n: f64,
+    /// Particle radius R (mm).
+    pub radius: f64,
+}
+
+impl MaterialParams {
+    /// The presets of spec §5 (thesis Table 4) and Paper I's CA variant.
+    pub fn preset(name: &str) -> Result<Self, InputError> {
+        let (young, nu, sigma_y0, k, n, radius) = match name {
+            "ca" => (4000.0, 0.4, 37.0, 2.4, 1.25, 1.0),
+            "ptfe" => (500.0, 0.46, 15.0, 2.4, 1.25, 0.8),
+            "ca-paper1" => (2000.0, 0.3, 37.0, 0.0, 1.0, 1.0),
+            other => return Err(InputError::UnknownMaterial(other.to_string())),
+        };
+        Ok(MaterialParams { name: name.to_string(), young, nu, sigma_y0, k, n, radius })
+    }
+
+    /// Check the ranges: E > 0, −1 < ν < 0.5, σ_y0 > 0, k ≥ 0, n > 0, R > 0.
+    pub fn validate(&self) -> Result<(), InputError> {
+        let check = |name, value: f64, ok: bool, why| {
+            if ok && value.is_finite() {
+                Ok(())
+            } else {
+                Err(InputError::Material { name, value, why })
+            }
+        };
+        check("young", self.young, self.young > 0.0, "E must be > 0 MPa")?;
+        check("nu", self.nu, self.nu > -1.0 && self.nu < 0.5, "ν must be in (−1, 0.5)")?;
+        check("sigma_y0", self.sigma_y0, self.sigma_y0 > 0.0, "σ_y0 must be > 0 MPa")?;
+        check("k", self.k, self.k >= 0.0, "k must be ≥ 0 MPa")?;
+        check("n", self.n, self.n > 0.0, "n must be > 0")?;
+        check("radius", self.radius, self.radius > 0.0, "R must be > 0 mm")?;
+        Ok(())
+    }
+
+    pub fn model(&self) -> J2Hencky {
+        J2Hencky {
+            elastic: IsotropicElastic::from_young_poisson(self.young, self.nu),
+            hardening: Hardening::Ludwik { sigma_y0: self.sigma_y0, k: self.k, n: self.n },
+        }
+    }
+}

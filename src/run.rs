@@ -1,0 +1,210 @@
+//! One triaxial run from a validated configuration to a self-describing run
+//! directory: mesh → simulation → `history.csv` + `summary.json`.
+
+use std::path::{Path, PathBuf};
+
+use crate::config::{InputError, LoadRatio, MaterialParams};
+use crate::mesh::{Mesh, MeshError};
+use crate::output::{history_csv, write_atomic};
+use crate::solver::finite::Element;
+use crate::solver::linear::LinearError;
+use crate::solver::stepper::{Counters, Outcome, Simulation, SolverSettings, StepRecord, StopCriteria};
+
+/// Everything a run needs, validated.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct RunConfig {
+    pub ratio: LoadRatio,
+    pub material: MaterialParams,
+    /// A shipped mesh name or a path.
+    pub mesh: String,
+    pub until_density: Option<f64>,
+    pub max_strain: Option<f64>,
+    pub max_force: Option<f64>,
+    /// Number of load steps the run aims for (the first increment is target / steps).
+    pub steps: usize,
+    pub out: PathBuf,
+    pub unconfined: bool,
+    pub threads: usize,
+    pub element: Element,
+    pub quiet: bool,
+}
+
+impl RunConfig {
+    /// The default run directory: `results/<ratio>-<material>-<mesh>/`.
+    pub fn default_out(ratio: &LoadRatio, material: &str, mesh: &str, unconfined: bool) -> PathBuf {
+        let mesh_name = Path::new(mesh).file_stem().and_then(|s| s.to_str()).unwrap_or("mesh");
+        let suffix = if unconfined { "-unconfined" } else { "" };
+        PathBuf::from("results").join(format!("{}{suffix}-{material}-{mesh_name}", ratio.label()))
+    }
+
+    /// Range checks of the numeric options.
+    pub fn validate(&self) -> Result<(), InputError> {
+        self.material.validate()?;
+        if let Some(d) = self.until_density {
+            if !(d > std::f64::consts::PI / 6.0 && d < 1.5) {
+                return Err(InputError::Option {
+                    name: "until-density",
+                    value: d.to_string(),
+                    why: "must be above the initial density π/6 ≈ 0.524 and below 1.5",
+                });
+            }
+        }
+        if let Some(e) = self.max_strain {
+            if !(e > 0.0 && e < 1.0) {
+                return Err(InputError::Option { name: "max-strain", value: e.to_string(), why: "must be in (0, 1)" });
+            }
+        }
+        if let Some(f) = self.max_force {
+            if !(f > 0.0 && f.is_finite()) {
+                return Err(InputError::Option { name: "max-force", value: f.to_string(), why: "must be > 0 N" });
+            }
+        }
+        if self.steps == 0 || self.steps > 100_000 {
+            return Err(InputError::Option {
+                name: "steps",
+                value: self.steps.to_string(),
+                why: "must be in 1..=100000",
+            });
+        }
+        if self.until_density.is_none() && self.max_strain.is_none() && self.max_force.is_none() {
+            return Err(InputError::Option {
+                name: "until-density",
+                value: "none".into(),
+                why: "give at least one stop criterion",
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Why a run could not start or could not write its results.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error(transparent)]
+    Input(#[from] InputError),
+    #[error(transparent)]
+    Mesh(#[from] MeshError),
+    #[error("output directory {}: {source}", path.display())]
+    Output { path: PathBuf, source: std::io::Error },
+    #[error("linear solver set-up failed: {0}")]
+    Solver(#[from] LinearError),
+}
+
+/// What a run produced.
+#[derive(Debug, Clone)]
+pub struct RunResult {
+    pub outcome: Outcome,
+    pub history: Vec<StepRecord>,
+    pub out: PathBuf,
+}
+
+pub fn load_mesh(spec: &str, radius: f64) -> Result<Mesh, MeshError> {
+    match Mesh::shipped(spec, radius) {
+        Some(r) => r,
+        None => Mesh::load(Path::new(spec), radius),
+    }
+}
+
+fn output_error(path: &Path) -> impl Fn(std::io::Error) -> RunError + '_ {
+    move |source| RunError::Output { path: path.to_path_buf(), source }
+}
+
+/// Prepare the output directory and prove it writable before any work is done.
+pub fn prepare_out(out: &Path) -> Result<(), RunError> {
+    std::fs::create_dir_all(out).map_err(output_error(out))?;
+    let probe = out.join(".triaxfem-write-test");
+    std::fs::write(&probe, b"").map_err(output_error(out))?;
+    std::fs::remove_file(&probe).map_err(output_error(out))?;
+    // A stale summary from an earlier run must not pass for this one's.
+    match std::fs::remove_file(out.join("summary.json")) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(output_error(out)(e)),
+        _ => {}
+    }
+    Ok(())
+}
+
+/// Run one case. `on_step` is called after every converged step (progress) and may
+/// return `false` to stop.
+pub fn execute(
+    config: &RunConfig,
+    mut on_step: impl FnMut(&StepRecord, &Counters) -> bool,
+) -> Result<RunResult, RunError> {
+    config.validate()?;
+    prepare_out(&config.out)?;
+    let mesh = load_mesh(&config.mesh, config.material.radius)?;
+    let settings = SolverSettings { element: config.element, threads: config.threads, ..Default::default() };
+    let mut sim = Simulation::new(&mesh, config.material.model(), config.ratio.clone(), config.unconfined, settings)?;
+    let stop = StopCriteria {
+        relative_density: config.until_density,
+        dominant_strain: config.max_strain,
+        force: config.max_force,
+        max_steps: 100 * config.steps,
+    };
+    let target = match (config.until_density.and_then(|d| sim.strain_at_density(d)), config.max_strain) {
+        (Some(a), Some(b)) => a.min(b),
+        (Some(a), None) => a,
+        (None, Some(b)) => b,
+        (None, None) => 0.2,
+    };
+    let history_path = config.out.join("history.csv");
+    let mut write_err: Option<std::io::Error> = None;
+    let outcome = {
+        let hist_so_far = std::cell::RefCell::new(Vec::new());
+        sim.run(&stop, target / config.steps as f64, |rec, counters| {
+            hist_so_far.borrow_mut().push(*rec);
+            if let Err(e) = write_atomic(&history_path, history_csv(&hist_so_far.borrow()).as_bytes()) {
+                write_err = Some(e);
+                return false;
+            }
+            on_step(rec, counters)
+        })
+    };
+    if let Some(e) = write_err {
+        return Err(output_error(&config.out)(e));
+    }
+    write_atomic(&history_path, history_csv(&sim.history).as_bytes()).map_err(output_error(&config.out))?;
+    let summary = summary_json(config, &mesh, &sim, &outcome);
+    write_atomic(&config.out.join("summary.json"), summary.as_bytes()).map_err(output_error(&config.out))?;
+    Ok(RunResult { outcome, history: sim.history.clone(), out: config.out.clone() })
+}
+
+fn summary_json(config: &RunConfig, mesh: &Mesh, sim: &Simulation, outcome: &Outcome) -> String {
+    let (completed, reason) = match outcome {
+        Outcome::Completed { reason } => (true, reason.clone()),
+        Outcome::Incomplete { reason } => (false, reason.clone()),
+    };
+    let value = serde_json::json!({
+        "triaxfem_version": env!("CARGO_PKG_VERSION"),
+        "completed": completed,
+        "stop_reason": reason,
+        "inputs": {
+            "ratio": config.ratio.to_string(),
+            "ratio_fractions": config.ratio.fractions(),
+            "material": config.material,
+            "unconfined": config.unconfined,
+            "until_density": config.until_density,
+            "max_strain": config.max_strain,
+            "max_force_N": config.max_force,
+            "steps": config.steps,
+            "threads": config.threads,
+            "element": config.element,
+        },
+        "mesh": {
+            "source": mesh.source.display().to_string(),
+            "kind": mesh.kind.name(),
+            "nodes": mesh.n_nodes(),
+            "cells": mesh.n_cells(),
+            "dofs": 3 * mesh.n_nodes(),
+            "fnv1a64": mesh.hash,
+        },
+        "solver": sim.settings,
+        "definitions": {
+            "volumetric_constraint": "Phi = (V0 - Vc) / (V0 - Vf) with V0 = 8 R^3 and Vf = Vp = (4/3) pi R^3 (initial particle volume), so Phi = 1 at full density",
+            "whole_particle": "forces and areas = 4 x octant values; particle volume = 8 x octant",
+        },
+        "final": sim.history.last(),
+        "counters": sim.counters,
+        "timing": sim.timing,
+    });
+    serde_json::to_string_pretty(&value).expect("serialisable") + "\n"
+}

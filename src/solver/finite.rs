@@ -1,0 +1,240 @@
+//! Total-Lagrangian finite-strain element kernel, plain or with mean dilatation.
+//!
+//! Deformation gradient at a quadrature point: `F = I + Σ_a u_a ⊗ ∇₀N_a`.
+//!
+//! **Plain** (`Element::Standard`): `R_ai = Σ_q w_q (P_q ∇₀N_a)_i`,
+//! `K_ai,bk = Σ_q w_q Σ_JL A_iJkL ∂_J N_a ∂_L N_b`.
+//!
+//! **Mean dilatation** (`Element::MeanDilatation`, the default): the volume change is
+//! taken constant per cell, `θ = Σ_q w_q J_q / V₀` (the cell's current over reference
+//! volume), and the material sees `F̄_q = (θ / J_q)^{1/3} F_q`. This is the three-field
+//! Hu–Washizu element of Simo, Taylor & Pister (CMAME 51, 1985) with piecewise-constant
+//! dilatation and pressure condensed out. The internal force is the exact gradient of
+//! `Π = Σ_q w_q W(F̄_q(u))`, so the element tangent is symmetric whenever the
+//! material tangent is:
+//!
+//! `δF̄ = α (δF − (F⁻ᵀ:δF / 3) F) + (δθ / 3θ) F̄`, `α = (θ/J)^{1/3}`,
+//! `δθ = Σ_r w_r J_r F_r⁻ᵀ:δF_r / V₀`, hence `R_ai = Σ_q w_q (S_q ∇₀N_a)_i` with
+//! `S_q = α_q P̄_q − (π_q/3) F_q⁻ᵀ + (Π' J_q / (3 θ V₀)) F_q⁻ᵀ`,
+//! `π_q = P̄_q : F̄_q`, `Π' = Σ_q w_q π_q`.
+//! The tangent is the directional derivative of `S_q` along each local DOF
+//! (written out in [`cell_kernel`]), with `dP̄ = Ā : dF̄`.
+
+use nalgebra::Matrix3;
+
+use crate::material::{J2Hencky, MaterialFailure, PointState};
+
+use super::assembly::Local;
+use super::geometry::Geometry;
+
+/// Element technology.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Element {
+    /// Full integration of the displacement element (locks mildly under isochoric flow).
+    Standard,
+    /// Element-wise mean dilatation (three-field, condensed): locking-free, symmetric.
+    MeanDilatation,
+}
+
+/// Per-point output besides the state (for fields and checks).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct PointOutput {
+    /// Cauchy stress σ = τ / J̄ (MPa).
+    pub cauchy: Matrix3<f64>,
+    /// Volume ratio used by the material (J̄ = θ for mean dilatation).
+    pub j: f64,
+}
+
+/// One material point's buffers: committed state (read), trial state and output (written).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Point {
+    pub committed: PointState,
+    pub trial: PointState,
+    pub output: PointOutput,
+}
+
+fn contract(a: &[[f64; 9]; 9], m: &Matrix3<f64>) -> Matrix3<f64> {
+    let mut r = Matrix3::zeros();
+    for i in 0..3 {
+        for j in 0..3 {
+            let row = &a[3 * i + j];
+            let mut s = 0.0;
+            for k in 0..3 {
+                for l in 0..3 {
+                    s += row[3 * k + l] * m[(k, l)];
+                }
+            }
+            r[(i, j)] = s;
+        }
+    }
+    r
+}
+
+fn dot(a: &Matrix3<f64>, b: &Matrix3<f64>) -> f64 {
+    a.component_mul(b).sum()
+}
+
+/// What an element kernel needs besides the cell's own data.
+#[derive(Clone, Copy)]
+pub struct CellModel<'a> {
+    pub geometry: &'a Geometry,
+    pub material: &'a J2Hencky,
+    pub element: Element,
+}
+
+/// Residual and (optionally) tangent of cell `c` with displacements `ue` (3 per node).
+/// Writes the trial state and output of the cell's points.
+pub fn cell_kernel(
+    model: &CellModel,
+    c: usize,
+    ue: &[f64],
+    points: &mut [Point],
+    local: &mut Local,
+    want_tangent: bool,
+) -> Result<(), MaterialFailure> {
+    let (geo, material, element) = (model.geometry, model.material, model.element);
+    let npe = geo.nodes_per_cell;
+    let nq = geo.n_quad();
+    let ndof = 3 * npe;
+    debug_assert!(nq <= MAX_Q);
+    let mut f = [Matrix3::<f64>::identity(); MAX_Q];
+    let mut jac = [0.0; MAX_Q];
+    let mut f_inv_t = [Matrix3::<f64>::zeros(); MAX_Q];
+    let mut w = [0.0; MAX_Q];
+    for q in 0..nq {
+        let g = geo.grads(c, q);
+        for a in 0..npe {
+            for i in 0..3 {
+                for jj in 0..3 {
+                    f[q][(i, jj)] += ue[3 * a + i] * g[a][jj];
+                }
+            }
+        }
+        jac[q] = f[q].determinant();
+        if jac[q].is_nan() || jac[q] <= 0.0 {
+            return Err(MaterialFailure::NonPositiveJ { j: jac[q] });
+        }
+        f_inv_t[q] = f[q].try_inverse().ok_or(MaterialFailure::NonPositiveJ { j: jac[q] })?.transpose();
+        w[q] = geo.dv(c, q);
+    }
+
+    match element {
+        Element::Standard => {
+            for q in 0..nq {
+                let r = material.update(&f[q], &points[q].committed, want_tangent)?;
+                points[q].trial = r.state;
+                points[q].output = PointOutput { cauchy: r.tau / jac[q], j: jac[q] };
+                let g = geo.grads(c, q);
+                for a in 0..npe {
+                    for i in 0..3 {
+                        let s: f64 = (0..3).map(|jj| r.p[(i, jj)] * g[a][jj]).sum();
+                        local.r[3 * a + i] += w[q] * s;
+                    }
+                }
+                if want_tangent {
+                    let t = &r.tangent;
+                    for a in 0..npe {
+                        for b in 0..npe {
+                            for i in 0..3 {
+                                for k in 0..3 {
+                                    let mut s = 0.0;
+                                    for jj in 0..3 {
+                                        for l in 0..3 {
+                                            s += t[3 * i + jj][3 * k + l] * g[a][jj] * g[b][l];
+                                        }
+                                    }
+                                    local.k[(3 * a + i) * ndof + 3 * b + k] += w[q] * s;
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        Element::MeanDilatation => {
+            let v0: f64 = w[..nq].iter().sum();
+            let theta = (0..nq).map(|q| w[q] * jac[q]).sum::<f64>() / v0;
+            let mut alpha = [0.0; MAX_Q];
+            let mut fbar = [Matrix3::<f64>::zeros(); MAX_Q];
+            let mut pbar = [Matrix3::<f64>::zeros(); MAX_Q];
+            let mut abar = [[[0.0; 9]; 9]; MAX_Q];
+            let mut pi = [0.0; MAX_Q];
+            for q in 0..nq {
+                alpha[q] = (theta / jac[q]).cbrt();
+                fbar[q] = f[q] * alpha[q];
+                let r = material.update(&fbar[q], &points[q].committed, want_tangent)?;
+                points[q].trial = r.state;
+                points[q].output = PointOutput { cauchy: r.tau / theta, j: theta };
+                pbar[q] = r.p;
+                abar[q] = r.tangent;
+                pi[q] = dot(&pbar[q], &fbar[q]);
+            }
+            let pi_total: f64 = (0..nq).map(|q| w[q] * pi[q]).sum();
+            let coef = pi_total / (3.0 * theta * v0);
+            for q in 0..nq {
+                let s = pbar[q] * alpha[q] - f_inv_t[q] * (pi[q] / 3.0) + f_inv_t[q] * (coef * jac[q]);
+                let g = geo.grads(c, q);
+                for a in 0..npe {
+                    for i in 0..3 {
+                        let v: f64 = (0..3).map(|jj| s[(i, jj)] * g[a][jj]).sum();
+                        local.r[3 * a + i] += w[q] * v;
+                    }
+                }
+            }
+            if want_tangent {
+                // Directional derivative along local DOF (b, k): dF_q = e_k ⊗ ∇₀N_b(q).
+                let mut cq = [0.0; MAX_Q];
+                for b in 0..npe {
+                    for k in 0..3 {
+                        // c_q = F_q⁻ᵀ : dF_q = (F_q⁻ᵀ ∇₀N_b)_k = dJ_q / J_q.
+                        for q in 0..nq {
+                            let g = geo.grads(c, q)[b];
+                            cq[q] = (0..3).map(|l| f_inv_t[q][(k, l)] * g[l]).sum();
+                        }
+                        let dtheta = (0..nq).map(|q| w[q] * jac[q] * cq[q]).sum::<f64>() / v0;
+                        let mut dpi = [0.0; MAX_Q];
+                        let mut dpbar = [Matrix3::<f64>::zeros(); MAX_Q];
+                        let mut dalpha = [0.0; MAX_Q];
+                        let mut dfm = [Matrix3::<f64>::zeros(); MAX_Q];
+                        for q in 0..nq {
+                            let g = geo.grads(c, q)[b];
+                            let mut df = Matrix3::zeros();
+                            for l in 0..3 {
+                                df[(k, l)] = g[l];
+                            }
+                            dfm[q] = df;
+                            dalpha[q] = alpha[q] * (dtheta / theta - cq[q]) / 3.0;
+                            let dfbar = f[q] * dalpha[q] + df * alpha[q];
+                            dpbar[q] = contract(&abar[q], &dfbar);
+                            dpi[q] = dot(&dpbar[q], &fbar[q]) + dot(&pbar[q], &dfbar);
+                        }
+                        let dpi_total: f64 = (0..nq).map(|q| w[q] * dpi[q]).sum();
+                        let dcoef = dpi_total / (3.0 * theta * v0) - coef * dtheta / theta;
+                        for q in 0..nq {
+                            // d(F⁻ᵀ) = −F⁻ᵀ dFᵀ F⁻ᵀ
+                            let dfit = -(f_inv_t[q] * dfm[q].transpose() * f_inv_t[q]);
+                            let djac = jac[q] * cq[q];
+                            let ds = pbar[q] * dalpha[q] + dpbar[q] * alpha[q]
+                                - f_inv_t[q] * (dpi[q] / 3.0)
+                                - dfit * (pi[q] / 3.0)
+                                + f_inv_t[q] * (dcoef * jac[q] + coef * djac)
+                                + dfit * (coef * jac[q]);
+                            let g = geo.grads(c, q);
+                            for a in 0..npe {
+                                for i in 0..3 {
+                                    let v: f64 = (0..3).map(|jj| ds[(i, jj)] * g[a][jj]).sum();
+                                    local.k[(3 * a + i) * ndof + 3 * b + k] += w[q] * v;
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Largest number of quadrature points per cell the kernel supports.
+pub const MAX_Q: usize = 8;

@@ -1,0 +1,599 @@
+//! The triaxial run: damped Newton on the punch-driven problem, augmented
+//! Lagrangian contact, adaptive load stepping with cutback.
+//!
+//! The algorithm (`Simulation::run`):
+//! 1. the dominant punch advances by `Δ`; every punch `i` moves to
+//!    `u_i = (r_i / r_max) u_dom`;
+//! 2. Newton from the last converged state: assemble `K`, `R = f_int + f_contact`,
+//!    apply the symmetry rollers, factorise (symbolic analysis reused), solve, line
+//!    search on `‖R‖`; converged when `‖R‖ ≤ tol_r · max(‖f_contact‖, f_floor)`, the
+//!    last correction is below `tol_u R`, and the contact set did not change;
+//! 3. Uzawa update of the contact multipliers until the largest penetration is
+//!    below `pen_tol R`;
+//! 4. on success the material state is committed and `Δ` may grow; on any failure
+//!    (no convergence, inverted element, failed return map, singular matrix, NaN)
+//!    the step is retried with `Δ/2`, down to `Δ_min`.
+
+use std::time::Instant;
+
+use rayon::prelude::*;
+
+use crate::config::LoadRatio;
+use crate::contact::{ContactSummary, ContactSurface, Punches};
+use crate::material::{J2Hencky, MaterialFailure, PointState};
+use crate::mesh::Mesh;
+
+use super::assembly::{apply_constraints, Assembler};
+use super::dofs::DofMap;
+use super::finite::{cell_kernel, CellModel, Element, Point};
+use super::geometry::Geometry;
+use super::linear::{LinearError, LinearSolver, Method};
+use super::ordering;
+
+/// Numerical settings of a run.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct SolverSettings {
+    pub element: Element,
+    /// Quadrature degree of the volume rule (2: the 4-point rule).
+    pub quadrature_degree: usize,
+    /// Contact penalty as a multiple of E / R.
+    pub penalty_factor: f64,
+    /// Largest admissible penetration after the Uzawa loop, relative to R.
+    pub penetration_tol: f64,
+    pub residual_tol: f64,
+    pub increment_tol: f64,
+    pub max_newton: usize,
+    pub max_uzawa: usize,
+    /// Smallest load increment (dominant strain) before the run gives up.
+    pub min_step: f64,
+    /// Largest load increment (dominant strain).
+    pub max_step: f64,
+    pub threads: usize,
+    pub method: Method,
+}
+
+impl Default for SolverSettings {
+    fn default() -> Self {
+        SolverSettings {
+            element: Element::MeanDilatation,
+            quadrature_degree: 2,
+            penalty_factor: 3e3,
+            penetration_tol: 5e-5,
+            residual_tol: 1e-7,
+            increment_tol: 1e-8,
+            max_newton: 25,
+            max_uzawa: 10,
+            min_step: 1e-6,
+            max_step: 0.01,
+            threads: 1,
+            method: Method::Cholesky,
+        }
+    }
+}
+
+/// Why a load step failed (each is answered with a cutback).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum StepFailure {
+    #[error("material failure in element {element}: {failure}")]
+    Material { element: u64, failure: MaterialFailure },
+    #[error("linear solver: {0}")]
+    Linear(#[from] LinearError),
+    #[error("Newton did not converge in {iterations} iterations (residual ratio {ratio:.2e})")]
+    NotConverged { iterations: usize, ratio: f64 },
+    #[error("contact multipliers did not converge (penetration {penetration:.2e} mm)")]
+    Uzawa { penetration: f64 },
+    #[error("non-finite residual")]
+    NotFinite,
+}
+
+/// Whole-particle measures of one converged step (definitions: spec §4).
+#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+pub struct StepRecord {
+    pub step: usize,
+    pub displacement: [f64; 3],
+    pub strain: [f64; 3],
+    pub force: [f64; 3],
+    pub area: [f64; 3],
+    pub mean_pressure: [f64; 3],
+    pub nominal_pressure: [f64; 3],
+    pub cell_volume: f64,
+    pub relative_density: f64,
+    pub volumetric_constraint: f64,
+    pub particle_volume: f64,
+    pub max_penetration: f64,
+    pub newton_iterations: usize,
+    /// Largest equivalent plastic strain in the particle.
+    pub max_eqps: f64,
+}
+
+/// Wall-clock time spent per phase (s).
+#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+pub struct Timing {
+    pub setup_s: f64,
+    pub assembly_s: f64,
+    pub contact_s: f64,
+    pub factorization_s: f64,
+    pub solve_s: f64,
+    pub total_s: f64,
+}
+
+/// Counters of the run.
+#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+pub struct Counters {
+    pub load_steps: usize,
+    pub cutbacks: usize,
+    pub newton_iterations: usize,
+    pub factorizations: usize,
+    pub uzawa_rounds: usize,
+}
+
+/// When the run stops.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct StopCriteria {
+    pub relative_density: Option<f64>,
+    pub dominant_strain: Option<f64>,
+    /// Largest whole-particle punch force (N).
+    pub force: Option<f64>,
+    /// Hard cap on converged steps.
+    pub max_steps: usize,
+}
+
+/// How the run ended.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub enum Outcome {
+    Completed { reason: String },
+    Incomplete { reason: String },
+}
+
+/// The full state of a simulation of one particle under one loading ratio.
+pub struct Simulation<'m> {
+    pub mesh: &'m Mesh,
+    pub geometry: Geometry,
+    pub assembler: Assembler,
+    pub dofs: DofMap,
+    pub material: J2Hencky,
+    pub settings: SolverSettings,
+    pub contact: ContactSurface,
+    pub ratio: LoadRatio,
+    pub present: [bool; 3],
+    solver: LinearSolver,
+    penalty: f64,
+    /// Converged displacement and dominant punch displacement.
+    pub u: Vec<f64>,
+    pub u_dom: f64,
+    pub points: Vec<Point>,
+    pub multipliers: Vec<[f64; 3]>,
+    pub history: Vec<StepRecord>,
+    pub timing: Timing,
+    pub counters: Counters,
+    k: Vec<f64>,
+    r: Vec<f64>,
+    prev_u: Option<Vec<f64>>,
+    /// Residual ratios `‖R‖ / ref` of every Newton iteration of the last step.
+    pub newton_trace: Vec<f64>,
+}
+
+impl<'m> Simulation<'m> {
+    pub fn new(
+        mesh: &'m Mesh,
+        material: J2Hencky,
+        ratio: LoadRatio,
+        unconfined: bool,
+        settings: SolverSettings,
+    ) -> Result<Self, LinearError> {
+        let t0 = Instant::now();
+        let geometry = Geometry::new(mesh, settings.quadrature_degree);
+        let assembler = Assembler::new(mesh);
+        let dofs = DofMap::symmetry(mesh);
+        let contact = ContactSurface::new(mesh, &assembler.pattern);
+        let order = ordering::nested_dissection(&assembler.graph);
+        let solver = LinearSolver::new(&assembler.pattern, order.as_deref(), settings.method, settings.threads)?;
+        let young = material.elastic.mu * (3.0 * material.elastic.lambda + 2.0 * material.elastic.mu)
+            / (material.elastic.lambda + material.elastic.mu);
+        let penalty_factor =
+            std::env::var("TRIAXFEM_PENALTY").ok().and_then(|v| v.parse().ok()).unwrap_or(settings.penalty_factor);
+        let penalty = penalty_factor * young / mesh.radius;
+        let present = [0, 1, 2].map(|i| !unconfined || ratio.r[i] > 0.0);
+        let n = assembler.n_dofs();
+        let nnz = assembler.pattern.nnz();
+        let npts = mesh.n_cells() * geometry.n_quad();
+        let ncontact = contact.n_points();
+        let timing = Timing { setup_s: t0.elapsed().as_secs_f64(), ..Default::default() };
+        Ok(Simulation {
+            mesh,
+            geometry,
+            assembler,
+            dofs,
+            material,
+            settings,
+            contact,
+            ratio,
+            present,
+            solver,
+            penalty,
+            u: vec![0.0; n],
+            u_dom: 0.0,
+            points: vec![Point::default(); npts],
+            multipliers: vec![[0.0; 3]; ncontact],
+            history: Vec::new(),
+            timing,
+            counters: Counters::default(),
+            k: vec![0.0; nnz],
+            r: vec![0.0; n],
+            prev_u: None,
+            newton_trace: Vec::new(),
+        })
+    }
+
+    pub fn radius(&self) -> f64 {
+        self.mesh.radius
+    }
+
+    /// Punch planes for a dominant displacement `u_dom`.
+    pub fn punches(&self, u_dom: f64) -> Punches {
+        let fr = self.ratio.fractions();
+        let r = self.radius();
+        Punches { position: [0, 1, 2].map(|i| r - fr[i] * u_dom), present: self.present }
+    }
+
+    /// Assemble `R` (and `K`) at `u` into the work arrays; trial states are written.
+    fn assemble(&mut self, u: &[f64], punches: &Punches, tangent: bool) -> Result<ContactSummary, StepFailure> {
+        let t0 = Instant::now();
+        let model = CellModel { geometry: &self.geometry, material: &self.material, element: self.settings.element };
+        let asm = &self.assembler;
+        let npe = self.mesh.kind.nodes();
+        let result = asm.assemble(
+            &mut self.points,
+            self.geometry.n_quad(),
+            |c, pts, local| {
+                let mut ue = [0.0; 30];
+                asm.gather(c, u, &mut ue[..3 * npe]);
+                cell_kernel(&model, c, &ue[..3 * npe], pts, local, tangent)
+            },
+            if tangent { Some(&mut self.k) } else { None },
+            &mut self.r,
+        );
+        self.timing.assembly_s += t0.elapsed().as_secs_f64();
+        if let Err((c, failure)) = result {
+            return Err(StepFailure::Material { element: self.mesh.cell_tags[c], failure });
+        }
+        let t1 = Instant::now();
+        let summary = self.contact.assemble(
+            &self.mesh.coords,
+            u,
+            punches,
+            self.penalty,
+            &self.multipliers,
+            if tangent { Some(&mut self.k) } else { None },
+            &mut self.r,
+        );
+        self.timing.contact_s += t1.elapsed().as_secs_f64();
+        Ok(summary)
+    }
+
+    fn residual_norm(&self) -> f64 {
+        self.r.iter().zip(&self.dofs.fixed).filter(|(_, &f)| !f).map(|(v, _)| v * v).sum::<f64>().sqrt()
+    }
+
+    /// Solve the equilibrium at dominant displacement `u_dom`, starting from `u`.
+    /// Returns the converged displacement, Newton iterations and contact summary.
+    fn solve_step(&mut self, mut u: Vec<f64>, u_dom: f64) -> Result<(Vec<f64>, usize, ContactSummary), StepFailure> {
+        let punches = self.punches(u_dom);
+        let r_len = self.radius();
+        let floor = 1e-6 * self.material.hardening.initial_yield() * r_len * r_len;
+        let saved_multipliers = self.multipliers.clone();
+        let mut iterations = 0;
+        self.newton_trace.clear();
+        'uzawa: for round in 0..self.settings.max_uzawa {
+            self.counters.uzawa_rounds += usize::from(round > 0);
+            let mut summary = self.assemble(&u, &punches, true)?;
+            let mut prev_signature = u64::MAX;
+            let mut last_du = f64::INFINITY;
+            for it in 0..self.settings.max_newton {
+                let norm = self.residual_norm();
+                if !norm.is_finite() {
+                    self.multipliers = saved_multipliers;
+                    return Err(StepFailure::NotFinite);
+                }
+                let contact_norm = summary.force.iter().map(|f| f * f).sum::<f64>().sqrt();
+                let reference = contact_norm.max(floor);
+                let ratio = norm / reference;
+                self.newton_trace.push(ratio);
+                if std::env::var_os("TRIAXFEM_DEBUG").is_some() {
+                    eprintln!(
+                        "  uzawa {round} it {it}: |R|/ref {ratio:.3e} du {last_du:.3e} active {} changed {} pen {:.3e}",
+                        summary.active,
+                        summary.signature != prev_signature,
+                        summary.max_penetration
+                    );
+                }
+                if it > 0
+                    && ratio <= self.settings.residual_tol
+                    && last_du <= self.settings.increment_tol * r_len
+                    && summary.signature == prev_signature
+                {
+                    if summary.max_penetration <= self.settings.penetration_tol * r_len {
+                        return Ok((u, iterations, summary));
+                    }
+                    self.contact.update_multipliers(
+                        &self.mesh.coords,
+                        &u,
+                        &punches,
+                        self.penalty,
+                        &mut self.multipliers,
+                    );
+                    continue 'uzawa;
+                }
+                if it + 1 == self.settings.max_newton {
+                    self.multipliers = saved_multipliers;
+                    return Err(StepFailure::NotConverged { iterations: it + 1, ratio });
+                }
+                // Newton correction.
+                let mut rhs: Vec<f64> = self.r.iter().map(|v| -v).collect();
+                apply_constraints(&self.assembler.pattern, &mut self.k, &mut rhs, &self.dofs.fixed);
+                let t0 = Instant::now();
+                self.solver.factorize(&self.k)?;
+                self.counters.factorizations += 1;
+                self.timing.factorization_s += t0.elapsed().as_secs_f64();
+                let t1 = Instant::now();
+                self.solver.solve(&mut rhs)?;
+                self.timing.solve_s += t1.elapsed().as_secs_f64();
+                iterations += 1;
+                // Line search on ‖R‖: full step unless the residual grows.
+                let mut s = 1.0;
+                let base = u.clone();
+                prev_signature = summary.signature;
+                loop {
+                    for d in 0..u.len() {
+                        u[d] = base[d] + s * rhs[d];
+                    }
+                    match self.assemble(&u, &punches, true) {
+                        Ok(sm) => {
+                            summary = sm;
+                            let new_norm = self.residual_norm();
+                            if new_norm.is_finite() && (new_norm <= norm || s < 0.1 || norm / reference < 1e-3) {
+                                break;
+                            }
+                        }
+                        Err(e) if s < 0.1 => {
+                            self.multipliers = saved_multipliers;
+                            return Err(e);
+                        }
+                        Err(_) => {}
+                    }
+                    s *= 0.5;
+                }
+                last_du = s * rhs.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                if std::env::var_os("TRIAXFEM_DEBUG").is_some() && s < 1.0 {
+                    eprintln!("    line search step {s}");
+                }
+            }
+        }
+        self.multipliers = saved_multipliers;
+        let penetration = self.assemble(&u, &punches, false).map(|s| s.max_penetration).unwrap_or(f64::NAN);
+        Err(StepFailure::Uzawa { penetration })
+    }
+
+    /// Measures of the converged state (whole-particle values).
+    pub fn record(&self, step: usize, summary: &ContactSummary, newton_iterations: usize) -> StepRecord {
+        let r = self.radius();
+        let fr = self.ratio.fractions();
+        let disp = [0, 1, 2].map(|i| fr[i] * self.u_dom);
+        let strain = disp.map(|d| d / r);
+        let delta = disp.map(|d| 2.0 * d);
+        let force = summary.force.map(|f| 4.0 * f);
+        let area = summary.area.map(|a| 4.0 * a);
+        let mean_pressure = [0, 1, 2].map(|i| if area[i] > 0.0 { force[i] / area[i] } else { 0.0 });
+        let side = delta.map(|d| 2.0 * r - d);
+        let nominal_pressure =
+            [force[0] / (side[1] * side[2]), force[1] / (side[0] * side[2]), force[2] / (side[0] * side[1])];
+        let cell_volume = side[0] * side[1] * side[2];
+        let v0 = 8.0 * r * r * r;
+        let vp = 4.0 / 3.0 * std::f64::consts::PI * r * r * r;
+        let nq = self.geometry.n_quad();
+        let particle_volume = 8.0
+            * (0..self.mesh.n_cells())
+                .map(|c| (0..nq).map(|q| self.geometry.dv(c, q) * self.points[c * nq + q].output.j).sum::<f64>())
+                .sum::<f64>();
+        let max_eqps = self.points.iter().map(|p| p.committed.eqps).fold(0.0, f64::max);
+        StepRecord {
+            step,
+            displacement: disp,
+            strain,
+            force,
+            area,
+            mean_pressure,
+            nominal_pressure,
+            cell_volume,
+            relative_density: vp / cell_volume,
+            volumetric_constraint: (v0 - cell_volume) / (v0 - vp),
+            particle_volume,
+            max_penetration: summary.max_penetration,
+            newton_iterations,
+            max_eqps,
+        }
+    }
+
+    /// Dominant strain at which the cell reaches relative density `d` (bisection on
+    /// `V_p / V_c(ε) = d`), if it does before the cell closes.
+    pub fn strain_at_density(&self, d: f64) -> Option<f64> {
+        let fr = self.ratio.fractions();
+        let dens = |e: f64| std::f64::consts::PI / 6.0 / fr.iter().map(|f| 1.0 - f * e).product::<f64>();
+        if dens(0.0) >= d {
+            return Some(0.0);
+        }
+        let (mut lo, mut hi) = (0.0, 0.999);
+        if dens(hi) < d {
+            return None;
+        }
+        for _ in 0..100 {
+            let mid = 0.5 * (lo + hi);
+            if dens(mid) < d {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        Some(hi)
+    }
+
+    /// Run until a stop criterion, with `initial_step` the first dominant-strain
+    /// increment. `on_step` sees each converged record (progress, checkpoints) and
+    /// may stop the run by returning `false`.
+    pub fn run(
+        &mut self,
+        stop: &StopCriteria,
+        initial_step: f64,
+        mut on_step: impl FnMut(&StepRecord, &Counters) -> bool,
+    ) -> Outcome {
+        let t0 = Instant::now();
+        let r = self.radius();
+        let target = match (stop.relative_density.and_then(|d| self.strain_at_density(d)), stop.dominant_strain) {
+            (Some(a), Some(b)) => a.min(b),
+            (Some(a), None) => a,
+            (None, Some(b)) => b,
+            (None, None) => 0.999,
+        };
+        let mut step = initial_step.min(self.settings.max_step);
+        let mut last_increment = 0.0;
+        let outcome = loop {
+            if self.history.len() >= stop.max_steps {
+                break Outcome::Incomplete { reason: format!("reached the step limit ({})", stop.max_steps) };
+            }
+            let eps_dom = self.u_dom / r;
+            let remaining = target - eps_dom;
+            if remaining <= 1e-12 {
+                break Outcome::Completed { reason: self.stop_reason(stop, target) };
+            }
+            let inc = step.min(remaining);
+            let new_u_dom = self.u_dom + inc * r;
+            // Predictor: extrapolate the last converged increment.
+            let mut u0 = self.u.clone();
+            if let (Some(_), true) = (self.history.last(), last_increment > 0.0) {
+                let scale = inc / last_increment;
+                if let Some(prev) = &self.prev_u {
+                    for d in 0..u0.len() {
+                        u0[d] += scale * (self.u[d] - prev[d]);
+                    }
+                }
+            }
+            match self.solve_step(u0, new_u_dom) {
+                Ok((u, iterations, summary)) => {
+                    self.prev_u = Some(std::mem::replace(&mut self.u, u));
+                    self.u_dom = new_u_dom;
+                    for p in &mut self.points {
+                        p.committed = p.trial;
+                    }
+                    self.counters.load_steps += 1;
+                    self.counters.newton_iterations += iterations;
+                    let rec = self.record(self.history.len() + 1, &summary, iterations);
+                    self.history.push(rec);
+                    last_increment = inc;
+                    if iterations <= 4 {
+                        step = (step * 1.5).min(self.settings.max_step);
+                    }
+                    if !on_step(&rec, &self.counters) {
+                        break Outcome::Incomplete { reason: "interrupted".to_string() };
+                    }
+                    if let Some(fmax) = stop.force {
+                        if rec.force.iter().any(|&f| f >= fmax) {
+                            break Outcome::Completed { reason: format!("punch force reached {fmax} N") };
+                        }
+                    }
+                }
+                Err(failure) => {
+                    self.counters.cutbacks += 1;
+                    for p in &mut self.points {
+                        p.trial = p.committed;
+                    }
+                    step *= 0.5;
+                    if step < self.settings.min_step {
+                        break Outcome::Incomplete {
+                            reason: format!(
+                                "step {} at dominant strain {:.4}: {failure}; the increment fell below {:.1e}",
+                                self.history.len() + 1,
+                                self.u_dom / r,
+                                self.settings.min_step
+                            ),
+                        };
+                    }
+                }
+            }
+        };
+        self.timing.total_s += t0.elapsed().as_secs_f64();
+        outcome
+    }
+
+    fn stop_reason(&self, stop: &StopCriteria, target: f64) -> String {
+        match (stop.relative_density, stop.dominant_strain) {
+            (Some(d), Some(e)) if e < target + 1e-12 && self.strain_at_density(d).is_none_or(|s| e < s) => {
+                format!("dominant strain reached {e}")
+            }
+            (Some(d), _) => format!("relative density reached {d}"),
+            (None, Some(e)) => format!("dominant strain reached {e}"),
+            (None, None) => "cell closed".to_string(),
+        }
+    }
+
+    /// Reaction forces of the symmetry rollers per axis (octant, N): the sum of the
+    /// internal forces over the constrained DOFs of each axis at the converged state.
+    /// By equilibrium of the octant each equals the force of punch `i`.
+    pub fn reactions(&mut self) -> [f64; 3] {
+        let u = self.u.clone();
+        let punches = self.punches(self.u_dom);
+        let saved = self.points.clone();
+        let _ = self.assemble(&u, &punches, false);
+        // Remove the contact part: only internal forces are reactions of the rollers.
+        let mut contact = vec![0.0; self.r.len()];
+        self.contact.assemble(&self.mesh.coords, &u, &punches, self.penalty, &self.multipliers, None, &mut contact);
+        self.points = saved;
+        let mut out = [0.0; 3];
+        for (d, &fixed) in self.dofs.fixed.iter().enumerate() {
+            if fixed {
+                out[d % 3] += self.r[d] - contact[d];
+            }
+        }
+        out
+    }
+
+    /// Contact residual summed per axis over all nodes (octant, N).
+    pub fn contact_nodal_sum(&self) -> [f64; 3] {
+        let punches = self.punches(self.u_dom);
+        let mut contact = vec![0.0; self.u.len()];
+        self.contact.assemble(
+            &self.mesh.coords,
+            &self.u,
+            &punches,
+            self.penalty,
+            &self.multipliers,
+            None,
+            &mut contact,
+        );
+        let mut out = [0.0; 3];
+        for (d, v) in contact.iter().enumerate() {
+            out[d % 3] += v;
+        }
+        out
+    }
+
+    /// Every contact point of punch z: (distance from the z axis, gap, pressure).
+    pub fn contact_profile(&self) -> Vec<(f64, f64, f64)> {
+        let punches = self.punches(self.u_dom);
+        let pr = self.contact.pressures(&self.mesh.coords, &self.u, &punches, self.penalty, &self.multipliers);
+        let pts = self.contact.positions(&self.mesh.coords, &self.u);
+        pts.iter()
+            .zip(&pr)
+            .map(|(x, p)| ((x[0] * x[0] + x[1] * x[1]).sqrt(), punches.position[2] - x[2], p[2]))
+            .collect()
+    }
+
+    /// The committed material states (for checks).
+    pub fn committed_states(&self) -> Vec<PointState> {
+        self.points.iter().map(|p| p.committed).collect()
+    }
+
+    /// von Mises stress at every material point (MPa).
+    pub fn von_mises(&self) -> Vec<f64> {
+        self.points.par_iter().map(|p| crate::material::j2::von_mises(&p.output.cauchy)).collect()
+    }
+}
