@@ -24,6 +24,8 @@ pub enum InputError {
     UnknownMaterial(String),
     #[error("invalid option --{name} {value}: {why}")]
     Option { name: &'static str, value: String, why: &'static str },
+    #[error("material file {path}: {why}")]
+    MaterialFile { path: String, why: String },
 }
 
 impl LoadRatio {
@@ -145,6 +147,43 @@ impl MaterialParams {
         check("n", self.n, self.n > 0.0, "n must be > 0")?;
         check("radius", self.radius, self.radius > 0.0, "R must be > 0 mm")?;
         Ok(())
+    }
+
+    /// Read a TOML material file: `name`, and any of `young`, `nu`, `sigma_y0`, `k`,
+    /// `n`, `radius` (MPa, mm), optionally on top of `base = "ca"` (a preset; `ca` if
+    /// absent). Unknown keys are errors, so a typo cannot pass silently.
+    pub fn from_toml(path: &std::path::Path) -> Result<Self, InputError> {
+        #[derive(serde::Deserialize)]
+        #[serde(deny_unknown_fields)]
+        struct File {
+            name: Option<String>,
+            base: Option<String>,
+            young: Option<f64>,
+            nu: Option<f64>,
+            sigma_y0: Option<f64>,
+            k: Option<f64>,
+            n: Option<f64>,
+            radius: Option<f64>,
+        }
+        let fail = |why: String| InputError::MaterialFile { path: path.display().to_string(), why };
+        let text = std::fs::read_to_string(path).map_err(|e| fail(e.to_string()))?;
+        let f: File = toml::from_str(&text).map_err(|e| fail(e.message().to_string()))?;
+        let mut m = Self::preset(f.base.as_deref().unwrap_or("ca"))?;
+        m.name = f.name.unwrap_or_else(|| path.file_stem().and_then(|s| s.to_str()).unwrap_or("custom").to_string());
+        for (slot, v) in [
+            (&mut m.young, f.young),
+            (&mut m.nu, f.nu),
+            (&mut m.sigma_y0, f.sigma_y0),
+            (&mut m.k, f.k),
+            (&mut m.n, f.n),
+            (&mut m.radius, f.radius),
+        ] {
+            if let Some(v) = v {
+                *slot = v;
+            }
+        }
+        m.validate()?;
+        Ok(m)
     }
 
     pub fn model(&self) -> J2Hencky {

@@ -22,7 +22,8 @@ use triaxfem::solver::stepper::Outcome;
     name = "triaxfem",
     version,
     about = "Finite-element model of one elastic-plastic particle in a triaxial cell (units: mm, N, MPa)",
-    args_conflicts_with_subcommands = true
+    args_conflicts_with_subcommands = true,
+    allow_negative_numbers = true
 )]
 struct Cli {
     #[command(subcommand)]
@@ -35,29 +36,10 @@ struct Cli {
 struct RunArgs {
     /// Loading ratio a:b:c of the x:y:z punch rates (non-negative, at least one
     /// positive, decimals allowed), e.g. 5:5:2. Punch i moves u_i = (r_i/r_max) u_dom.
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     ratio: Option<String>,
-    /// Material preset: ca (cellulose acetate), ptfe, ca-paper1 (spec §5).
-    #[arg(long, default_value = "ca")]
-    material: String,
-    /// Young's modulus E (MPa), overrides the preset.
-    #[arg(long)]
-    young: Option<f64>,
-    /// Poisson's ratio ν, overrides the preset.
-    #[arg(long)]
-    nu: Option<f64>,
-    /// Initial yield stress σ_y0 (MPa), overrides the preset.
-    #[arg(long)]
-    sigma_y0: Option<f64>,
-    /// Ludwik hardening coefficient k (MPa): σ_y = σ_y0 + k ε̄p^n.
-    #[arg(long)]
-    k: Option<f64>,
-    /// Ludwik hardening exponent n.
-    #[arg(long)]
-    n: Option<f64>,
-    /// Particle radius R (mm), overrides the preset.
-    #[arg(long)]
-    radius: Option<f64>,
+    #[command(flatten)]
+    material: MaterialArgs,
     /// Mesh: coarse | medium | paper (shipped, embedded) or a path to a MSH 4.1 file
     /// of the unit octant.
     #[arg(long, default_value = triaxfem::mesh::DEFAULT_MESH)]
@@ -93,6 +75,65 @@ struct RunArgs {
     quiet: bool,
 }
 
+#[derive(clap::Args, Debug)]
+struct MaterialArgs {
+    /// Material preset: ca (cellulose acetate), ptfe, ca-paper1 (spec §5).
+    #[arg(long, default_value = "ca")]
+    material: String,
+    /// TOML material file (keys: name, base, young, nu, sigma_y0, k, n, radius);
+    /// replaces --material, the overrides below still apply.
+    #[arg(long)]
+    material_file: Option<std::path::PathBuf>,
+    /// Young's modulus E (MPa), overrides the preset.
+    #[arg(long)]
+    young: Option<f64>,
+    /// Poisson's ratio ν, overrides the preset.
+    #[arg(long)]
+    nu: Option<f64>,
+    /// Initial yield stress σ_y0 (MPa), overrides the preset.
+    #[arg(long)]
+    sigma_y0: Option<f64>,
+    /// Ludwik hardening coefficient k (MPa): σ_y = σ_y0 + k ε̄p^n.
+    #[arg(long)]
+    k: Option<f64>,
+    /// Ludwik hardening exponent n.
+    #[arg(long)]
+    n: Option<f64>,
+    /// Particle radius R (mm), overrides the preset.
+    #[arg(long)]
+    radius: Option<f64>,
+}
+
+impl MaterialArgs {
+    fn resolve(&self) -> Result<MaterialParams, String> {
+        let mut m = match &self.material_file {
+            Some(path) => MaterialParams::from_toml(path).map_err(|e| e.to_string())?,
+            None => MaterialParams::preset(&self.material).map_err(|e| e.to_string())?,
+        };
+        for (slot, v) in [
+            (&mut m.young, self.young),
+            (&mut m.nu, self.nu),
+            (&mut m.sigma_y0, self.sigma_y0),
+            (&mut m.k, self.k),
+            (&mut m.n, self.n),
+            (&mut m.radius, self.radius),
+        ] {
+            if let Some(v) = v {
+                *slot = v;
+            }
+        }
+        m.validate().map_err(|e| e.to_string())?;
+        Ok(m)
+    }
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+enum PathArg {
+    Uniaxial,
+    Shear,
+    Hydrostatic,
+}
+
 #[derive(clap::ValueEnum, Clone, Copy, Debug)]
 enum ElementArg {
     MeanDilatation,
@@ -114,6 +155,25 @@ enum Command {
         #[arg(long)]
         all_methods: bool,
     },
+    /// Run the material model along a strain path and write a CSV (strain, Cauchy
+    /// stress components, von Mises stress, ε̄p, J): the calibration tool.
+    Material {
+        /// uniaxial (stress-free lateral), shear (simple shear), hydrostatic.
+        #[arg(long, value_enum, default_value = "uniaxial")]
+        path: PathArg,
+        /// Final logarithmic strain of the loaded direction (negative: compression);
+        /// for shear, the engineering shear strain γ.
+        #[arg(long, default_value_t = -0.5, allow_negative_numbers = true)]
+        strain: f64,
+        /// Number of increments.
+        #[arg(long, default_value_t = 100)]
+        steps: usize,
+        #[command(flatten)]
+        material: MaterialArgs,
+        /// Output CSV file (default: standard output).
+        #[arg(long)]
+        out: Option<std::path::PathBuf>,
+    },
 }
 
 /// Exit codes: 0 success, 1 internal error, 2 bad input, 3 run ended incomplete.
@@ -125,10 +185,26 @@ fn load_mesh(spec: &str, radius: f64) -> Result<Mesh, String> {
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => {
+            use clap::error::ErrorKind;
+            if matches!(e.kind(), ErrorKind::DisplayHelp | ErrorKind::DisplayVersion) {
+                let _ = e.print();
+                return ExitCode::SUCCESS;
+            }
+            // One line: clap's first line already reads "error: …".
+            let text = e.render().to_string();
+            eprintln!("{}", text.lines().next().unwrap_or("error: invalid arguments"));
+            return ExitCode::from(EXIT_INPUT);
+        }
+    };
     let result = match cli.command {
         Some(Command::Mesh { mesh }) => mesh_info(&mesh).map_err(|e| (EXIT_INPUT, e)),
         Some(Command::BenchLinear { all_methods }) => bench_linear(all_methods).map_err(|e| (1, e)),
+        Some(Command::Material { path, strain, steps, material, out }) => {
+            material_path(path, strain, steps, &material, out.as_deref())
+        }
         None => run_case(&cli.run),
     };
     match result {
@@ -145,26 +221,8 @@ fn build_config(a: &RunArgs) -> Result<RunConfig, String> {
         return Err("nothing to do: give --ratio a:b:c (e.g. 5:5:2) or a subcommand (see --help)".into());
     };
     let ratio: LoadRatio = ratio.parse().map_err(|e: triaxfem::config::InputError| e.to_string())?;
-    let mut m = MaterialParams::preset(&a.material).map_err(|e| e.to_string())?;
-    if let Some(v) = a.young {
-        m.young = v;
-    }
-    if let Some(v) = a.nu {
-        m.nu = v;
-    }
-    if let Some(v) = a.sigma_y0 {
-        m.sigma_y0 = v;
-    }
-    if let Some(v) = a.k {
-        m.k = v;
-    }
-    if let Some(v) = a.n {
-        m.n = v;
-    }
-    if let Some(v) = a.radius {
-        m.radius = v;
-    }
-    let out = a.out.clone().unwrap_or_else(|| RunConfig::default_out(&ratio, &a.material, &a.mesh, a.unconfined));
+    let m = a.material.resolve()?;
+    let out = a.out.clone().unwrap_or_else(|| RunConfig::default_out(&ratio, &m.name, &a.mesh, a.unconfined));
     let config = RunConfig {
         ratio,
         material: m,
@@ -196,7 +254,8 @@ fn run_case(a: &RunArgs) -> Result<(), (u8, String)> {
     }
     let started = Instant::now();
     let quiet = config.quiet;
-    if !quiet {
+    let mut first = true;
+    let banner = |config: &RunConfig| {
         eprintln!(
             "triaxfem: ratio {} ({}), material {}, mesh {}, until D = {} → {}",
             config.ratio,
@@ -205,9 +264,13 @@ fn run_case(a: &RunArgs) -> Result<(), (u8, String)> {
             config.mesh,
             a.until_density,
             config.out.display()
-        );
-    }
+        )
+    };
     let result = execute(&config, |rec, counters| {
+        if !quiet && first {
+            banner(&config);
+            first = false;
+        }
         if !quiet {
             eprintln!(
                 "step {:4}  strain {:.4} {:.4} {:.4}  D {:.4}  F {:8.2} {:8.2} {:8.2} N  newton {:2}  cutbacks {}  {:.1} s",
@@ -246,6 +309,41 @@ fn run_case(a: &RunArgs) -> Result<(), (u8, String)> {
                 format!("run incomplete: {reason}; partial history in {}", r.out.join("history.csv").display()),
             )),
         },
+    }
+}
+
+fn material_path(
+    path: PathArg,
+    strain: f64,
+    steps: usize,
+    material: &MaterialArgs,
+    out: Option<&std::path::Path>,
+) -> Result<(), (u8, String)> {
+    use triaxfem::material::driver::{path_csv, run_path, StrainPath};
+    if !strain.is_finite() || strain == 0.0 || strain.abs() > 5.0 {
+        return Err((
+            EXIT_INPUT,
+            format!("invalid option --strain {strain}: must be non-zero, finite and |strain| ≤ 5"),
+        ));
+    }
+    if steps == 0 || steps > 1_000_000 {
+        return Err((EXIT_INPUT, format!("invalid option --steps {steps}: must be in 1..=1000000")));
+    }
+    let m = material.resolve().map_err(|e| (EXIT_INPUT, e))?;
+    let p = match path {
+        PathArg::Uniaxial => StrainPath::Uniaxial,
+        PathArg::Shear => StrainPath::Shear,
+        PathArg::Hydrostatic => StrainPath::Hydrostatic,
+    };
+    let table = run_path(&m.model(), p, strain, steps).map_err(|e| (3, format!("material path failed: {e}")))?;
+    let csv = path_csv(&table);
+    match out {
+        Some(file) => triaxfem::output::write_atomic(file, csv.as_bytes())
+            .map_err(|e| (EXIT_INPUT, format!("output file {}: {e}", file.display()))),
+        None => {
+            print!("{csv}");
+            Ok(())
+        }
     }
 }
 

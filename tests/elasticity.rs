@@ -203,8 +203,21 @@ fn constraints_keep_the_pattern_and_cholesky_reports_indefinite_matrices() {
     // Positive definite once the rollers are in: Cholesky succeeds.
     let mut solver = LinearSolver::new(pattern, None, Method::Cholesky, 1).unwrap();
     solver.factorize(&k).unwrap();
-    // Negate it: Cholesky must fail with NotPositiveDefinite.
+    assert_eq!(solver.ldlt_fallbacks, 0);
+    // Negated, with the LDLT fallback on, it is factorised by LDLT and solves.
     let neg: Vec<f64> = k.iter().map(|v| -v).collect();
+    solver.factorize(&neg).unwrap();
+    assert_eq!(solver.ldlt_fallbacks, 1);
+    let b: Vec<f64> = (0..n).map(|d| if dofs.fixed[d] { 0.0 } else { 1.0 + (d % 5) as f64 }).collect();
+    let mut x = b.clone();
+    solver.solve(&mut x).unwrap();
+    let mut back = vec![0.0; n];
+    pattern.matvec(&neg, &x, &mut back);
+    let err = back.iter().zip(&b).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+    let scale = b.iter().map(|v| v.abs()).fold(0.0, f64::max);
+    assert!(err < 1e-8 * scale, "LDLT solve residual {err}");
+    // Without the fallback, Cholesky must fail with NotPositiveDefinite.
+    solver.fallback = false;
     assert!(matches!(solver.factorize(&neg), Err(LinearError::NotPositiveDefinite { .. })));
     assert!(solver.solve(&mut r).is_err(), "no solve after a failed factorisation");
 }

@@ -1,6 +1,7 @@
 //! Constitutive models. Each is a pure function of the deformation and the
 //! committed state; history lives in the caller's buffers.
 
+pub mod driver;
 pub mod elastic;
 pub mod hardening;
 pub mod j2;

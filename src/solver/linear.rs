@@ -7,7 +7,9 @@
 //! refactorisation into the same storage) and [`LinearSolver::solve`].
 //!
 //! Methods:
-//! - [`Method::Cholesky`]: supernodal `L Lᵀ` of a symmetric positive definite matrix;
+//! - [`Method::Cholesky`]: supernodal `L Lᵀ` of a symmetric positive definite matrix,
+//!   falling back to `L D Lᵀ` in the same storage when a pivot is not positive (a
+//!   plastic tangent under compression can be indefinite);
 //! - [`Method::Ldlt`]: supernodal `L D Lᵀ` of a symmetric (possibly indefinite) matrix;
 //! - [`Method::Lu`]: supernodal LU with partial pivoting (faer orders it with COLAMD
 //!   and takes no custom ordering) for non-symmetric matrices.
@@ -51,9 +53,20 @@ pub enum LinearError {
 }
 
 enum Factor {
-    Cholesky { symbolic: SymbolicCholesky<usize>, l: Vec<f64> },
-    Ldlt { symbolic: SymbolicCholesky<usize>, l: Vec<f64> },
-    Lu { symbolic: SymbolicLu<usize>, numeric: NumericLu<usize, f64> },
+    /// `ldlt` records whether the last factorisation fell back to LDLT.
+    Cholesky {
+        symbolic: SymbolicCholesky<usize>,
+        l: Vec<f64>,
+        ldlt: bool,
+    },
+    Ldlt {
+        symbolic: SymbolicCholesky<usize>,
+        l: Vec<f64>,
+    },
+    Lu {
+        symbolic: SymbolicLu<usize>,
+        numeric: NumericLu<usize, f64>,
+    },
 }
 
 /// Symbolic analysis + reusable numeric storage for one sparsity pattern.
@@ -64,6 +77,10 @@ pub struct LinearSolver {
     buffer: MemBuffer,
     factorized: bool,
     par: Par,
+    /// Whether Cholesky falls back to LDLT on a non-positive pivot.
+    pub fallback: bool,
+    /// How many factorisations fell back to LDLT.
+    pub ldlt_fallbacks: usize,
 }
 
 /// Statistics of the symbolic analysis.
@@ -115,9 +132,10 @@ impl LinearSolver {
                 let symbolic = symmetric(ord).map_err(|e| internal(&e))?;
                 let req = symbolic
                     .factorize_numeric_llt_scratch::<f64>(par, Default::default())
+                    .or(symbolic.factorize_numeric_ldlt_scratch::<f64>(par, Default::default()))
                     .or(symbolic.solve_in_place_scratch::<f64>(1, par));
                 let l = vec![0.0; symbolic.len_val()];
-                (Factor::Cholesky { symbolic, l }, req)
+                (Factor::Cholesky { symbolic, l, ldlt: false }, req)
             }
             Method::Ldlt => {
                 let symbolic = symmetric(ord).map_err(|e| internal(&e))?;
@@ -136,7 +154,16 @@ impl LinearSolver {
                 (Factor::Lu { symbolic, numeric: NumericLu::new() }, req)
             }
         };
-        Ok(LinearSolver { method, pattern: sym, factor, buffer: MemBuffer::new(req), factorized: false, par })
+        Ok(LinearSolver {
+            method,
+            pattern: sym,
+            factor,
+            buffer: MemBuffer::new(req),
+            factorized: false,
+            par,
+            fallback: true,
+            ldlt_fallbacks: 0,
+        })
     }
 
     pub fn stats(&self) -> FactorStats {
@@ -160,22 +187,43 @@ impl LinearSolver {
         let stack = MemStack::new(&mut self.buffer);
         let par = self.par;
         match &mut self.factor {
-            Factor::Cholesky { symbolic, l } => {
-                symbolic
-                    .factorize_numeric_llt::<f64>(
-                        l,
-                        a,
-                        Side::Lower,
-                        LltRegularization::default(),
-                        par,
-                        stack,
-                        Default::default(),
-                    )
-                    .map_err(|e| match e {
-                        faer::linalg::cholesky::llt::factor::LltError::NonPositivePivot { index } => {
-                            LinearError::NotPositiveDefinite { index }
-                        }
-                    })?;
+            Factor::Cholesky { symbolic, l, ldlt } => {
+                let llt = symbolic.factorize_numeric_llt::<f64>(
+                    l,
+                    a,
+                    Side::Lower,
+                    LltRegularization::default(),
+                    par,
+                    stack,
+                    Default::default(),
+                );
+                *ldlt = false;
+                if let Err(faer::linalg::cholesky::llt::factor::LltError::NonPositivePivot { index }) = llt {
+                    if !self.fallback {
+                        return Err(LinearError::NotPositiveDefinite { index });
+                    }
+                    let stack = MemStack::new(&mut self.buffer);
+                    symbolic
+                        .factorize_numeric_ldlt::<f64>(
+                            l,
+                            a,
+                            Side::Lower,
+                            LdltRegularization::default(),
+                            par,
+                            stack,
+                            Default::default(),
+                        )
+                        .map_err(|e| match e {
+                            faer::linalg::cholesky::ldlt::factor::LdltError::ZeroPivot { index } => {
+                                LinearError::Singular { index }
+                            }
+                        })?;
+                    if !l.iter().all(|v| v.is_finite()) {
+                        return Err(LinearError::Singular { index: 0 });
+                    }
+                    *ldlt = true;
+                    self.ldlt_fallbacks += 1;
+                }
             }
             Factor::Ldlt { symbolic, l } => {
                 symbolic
@@ -220,8 +268,11 @@ impl LinearSolver {
         let b = MatMut::from_column_major_slice_mut(rhs, n, 1);
         let stack = MemStack::new(&mut self.buffer);
         match &self.factor {
-            Factor::Cholesky { symbolic, l } => {
+            Factor::Cholesky { symbolic, l, ldlt: false } => {
                 LltRef::new(symbolic, l).solve_in_place_with_conj(Conj::No, b, self.par, stack)
+            }
+            Factor::Cholesky { symbolic, l, ldlt: true } => {
+                LdltRef::new(symbolic, l).solve_in_place_with_conj(Conj::No, b, self.par, stack)
             }
             Factor::Ldlt { symbolic, l } => {
                 LdltRef::new(symbolic, l).solve_in_place_with_conj(Conj::No, b, self.par, stack)

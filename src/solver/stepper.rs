@@ -60,7 +60,7 @@ impl Default for SolverSettings {
             penalty_factor: 3e3,
             penetration_tol: 5e-5,
             residual_tol: 1e-7,
-            increment_tol: 1e-8,
+            increment_tol: 1e-6,
             max_newton: 25,
             max_uzawa: 10,
             min_step: 1e-6,
@@ -307,10 +307,14 @@ impl<'m> Simulation<'m> {
                         summary.max_penetration
                     );
                 }
+                // Settled: the contact set at u is the one of the previous iterate, or
+                // the residual (which is evaluated with u's own contact set) is already
+                // far below the tolerance.
+                let settled = summary.signature == prev_signature || ratio <= 1e-2 * self.settings.residual_tol;
                 if it > 0
                     && ratio <= self.settings.residual_tol
                     && last_du <= self.settings.increment_tol * r_len
-                    && summary.signature == prev_signature
+                    && settled
                 {
                     if summary.max_penetration <= self.settings.penetration_tol * r_len {
                         return Ok((u, iterations, summary));

@@ -1,0 +1,156 @@
+//! The command line: bad input gets a one-line error naming the culprit and exit
+//! code 2, nothing is left that looks like a finished result; a good run writes a
+//! self-describing run directory.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn triaxfem(args: &[&str]) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_triaxfem")).args(args).output().expect("runs");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into(),
+        String::from_utf8_lossy(&out.stderr).into(),
+    )
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("triaxfem-cli-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Run with bad input and check: exit code 2, exactly one stderr line equal to
+/// `error: {expected}` (or starting with it when `prefix`), and no summary.json.
+fn rejects(args: &[&str], expected: &str, prefix: bool) {
+    let out = temp_dir("bad");
+    let out_s = out.join("run").display().to_string();
+    let mut full: Vec<&str> = args.to_vec();
+    full.extend(["--out", &out_s, "--mesh", "coarse"]);
+    let (code, _stdout, stderr) = triaxfem(&full);
+    assert_eq!(code, 2, "{args:?}: exit code {code}, stderr {stderr}");
+    let lines: Vec<&str> = stderr.lines().collect();
+    assert_eq!(lines.len(), 1, "{args:?}: one line expected, got {stderr}");
+    let want = format!("error: {expected}");
+    if prefix {
+        assert!(lines[0].starts_with(&want), "{args:?}: {} does not start with {want}", lines[0]);
+    } else {
+        assert_eq!(lines[0], want, "{args:?}");
+    }
+    assert!(!out.join("run/summary.json").exists(), "{args:?}: a summary was written");
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn malformed_ratios_are_rejected_with_the_value() {
+    rejects(&["--ratio", "5:5"], "invalid ratio '5:5': expected three numbers a:b:c (x:y:z), e.g. 5:5:2", false);
+    rejects(&["--ratio", "5:x:2"], "invalid ratio '5:x:2': each entry must be a number", false);
+    rejects(&["--ratio", "-1:5:5"], "invalid ratio '-1:5:5': entries must be non-negative", false);
+    rejects(&["--ratio", "0:0:0"], "invalid ratio '0:0:0': at least one entry must be positive", false);
+    rejects(&["--ratio", "inf:1:1"], "invalid ratio 'inf:1:1': entries must be finite", false);
+    rejects(
+        &["--ratio", "5:5:2:1"],
+        "invalid ratio '5:5:2:1': expected three numbers a:b:c (x:y:z), e.g. 5:5:2",
+        false,
+    );
+    rejects(&["--ratio", ""], "invalid ratio '': expected three numbers a:b:c (x:y:z), e.g. 5:5:2", false);
+}
+
+#[test]
+fn nonsense_material_values_are_rejected_with_the_value() {
+    rejects(&["--ratio", "5:5:2", "--nu", "0.5"], "invalid material: nu = 0.5 (ν must be in (−1, 0.5))", false);
+    rejects(&["--ratio", "5:5:2", "--nu", "-1"], "invalid material: nu = -1 (ν must be in (−1, 0.5))", false);
+    rejects(&["--ratio", "5:5:2", "--young", "-4000"], "invalid material: young = -4000 (E must be > 0 MPa)", false);
+    rejects(&["--ratio", "5:5:2", "--young", "NaN"], "invalid material: young = NaN (E must be > 0 MPa)", false);
+    rejects(&["--ratio", "5:5:2", "--sigma-y0", "0"], "invalid material: sigma_y0 = 0 (σ_y0 must be > 0 MPa)", false);
+    rejects(&["--ratio", "5:5:2", "--k", "-2"], "invalid material: k = -2 (k must be ≥ 0 MPa)", false);
+    rejects(&["--ratio", "5:5:2", "--n", "0"], "invalid material: n = 0 (n must be > 0)", false);
+    rejects(&["--ratio", "5:5:2", "--radius", "0"], "invalid material: radius = 0 (R must be > 0 mm)", false);
+    rejects(
+        &["--ratio", "5:5:2", "--material", "steel"],
+        "unknown material 'steel' (choose ca, ptfe or ca-paper1)",
+        false,
+    );
+}
+
+#[test]
+fn bad_numeric_options_are_rejected() {
+    rejects(
+        &["--ratio", "5:5:2", "--until-density", "0.3"],
+        "invalid option --until-density 0.3: must be above the initial density π/6 ≈ 0.524 and below 1.5",
+        false,
+    );
+    rejects(&["--ratio", "5:5:2", "--max-strain", "1.5"], "invalid option --max-strain 1.5: must be in (0, 1)", false);
+    rejects(&["--ratio", "5:5:2", "--max-force", "-3"], "invalid option --max-force -3: must be > 0 N", false);
+    rejects(&["--ratio", "5:5:2", "--steps", "0"], "invalid option --steps 0: must be in 1..=100000", false);
+}
+
+#[test]
+fn broken_or_foreign_meshes_are_rejected_naming_the_file() {
+    let dir = temp_dir("mesh");
+    let garbage = dir.join("garbage.msh");
+    std::fs::write(&garbage, b"solid cube\nfacet normal 0 0 1\n").unwrap();
+    let g = garbage.display().to_string();
+    let out = dir.join("run").display().to_string();
+    let (code, _, stderr) = triaxfem(&["--ratio", "5:5:2", "--mesh", &g, "--out", &out]);
+    assert_eq!(code, 2);
+    assert_eq!(
+        stderr.trim(),
+        format!("error: mesh {g}: line 1: expected $MeshFormat, found 'solid cube' (not an MSH file?)")
+    );
+    let (code, _, stderr) = triaxfem(&["--ratio", "5:5:2", "--mesh", "/nonexistent/octant.msh", "--out", &out]);
+    assert_eq!(code, 2);
+    assert!(stderr.starts_with("error: mesh /nonexistent/octant.msh: cannot read:"), "{stderr}");
+    assert_eq!(stderr.lines().count(), 1);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn unwritable_output_directory_is_rejected_before_any_work() {
+    let dir = temp_dir("out");
+    let file = dir.join("a-file");
+    std::fs::write(&file, b"").unwrap();
+    let out = file.join("run").display().to_string();
+    let (code, _, stderr) = triaxfem(&["--ratio", "5:5:2", "--mesh", "coarse", "--out", &out]);
+    assert_eq!(code, 2, "{stderr}");
+    assert!(stderr.starts_with(&format!("error: output directory {out}: ")), "{stderr}");
+    assert_eq!(stderr.lines().count(), 1);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn no_arguments_says_what_to_do() {
+    let (code, _, stderr) = triaxfem(&[]);
+    assert_eq!(code, 2);
+    assert_eq!(stderr.trim(), "error: nothing to do: give --ratio a:b:c (e.g. 5:5:2) or a subcommand (see --help)");
+}
+
+/// Requirement: a run writes history.csv with the documented columns (one row per
+/// converged step) and a summary.json that describes the run: inputs, mesh hash,
+/// completion, stop reason, counters and timing.
+#[test]
+fn a_short_run_writes_a_self_describing_directory() {
+    let dir = temp_dir("run");
+    let out = dir.join("r").display().to_string();
+    let (code, _, stderr) =
+        triaxfem(&["--ratio", "5:5:5", "--mesh", "coarse", "--max-strain", "0.01", "--out", &out, "--quiet"]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stderr.is_empty(), "--quiet prints nothing: {stderr}");
+    let history = std::fs::read_to_string(Path::new(&out).join("history.csv")).unwrap();
+    let header = history.lines().next().unwrap();
+    assert_eq!(header.split(',').collect::<Vec<_>>(), triaxfem::output::HISTORY_COLUMNS.to_vec());
+    let rows: Vec<&str> = history.lines().skip(1).collect();
+    assert!(rows.len() >= 2);
+    let last: Vec<f64> = rows.last().unwrap().split(',').map(|v| v.parse().unwrap()).collect();
+    assert!((last[4] - 0.01).abs() < 1e-12, "strain_x of the last row is the stop strain");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(Path::new(&out).join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["completed"], true);
+    assert_eq!(summary["stop_reason"], "dominant strain reached 0.01");
+    assert_eq!(summary["inputs"]["ratio"], "5:5:5");
+    assert_eq!(summary["mesh"]["fnv1a64"].as_str().unwrap().len(), 16);
+    assert_eq!(summary["counters"]["load_steps"].as_u64().unwrap() as usize, rows.len());
+    assert!(summary["timing"]["total_s"].as_f64().unwrap() > 0.0);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -1,0 +1,247 @@
+//! Finite-strain element kernels (issue 3): tangents against finite differences of
+//! the residual, symmetry of the mean-dilatation tangent, and a homogeneous plastic
+//! compression of a cube that must reproduce the material-point solution.
+
+use std::collections::HashMap;
+
+use nalgebra::Matrix3;
+use triaxfem::config::MaterialParams;
+use triaxfem::material::driver::{run_path, StrainPath};
+use triaxfem::material::{Hardening, J2Hencky, PointState};
+use triaxfem::mesh::element::{CellKind, TET10_EDGES};
+use triaxfem::mesh::{BoundaryGroup, Mesh};
+use triaxfem::solver::assembly::{apply_constraints, Assembler, Local};
+use triaxfem::solver::dofs::DofMap;
+use triaxfem::solver::finite::{cell_kernel, CellModel, Element, Point};
+use triaxfem::solver::geometry::Geometry;
+use triaxfem::solver::linear::{LinearSolver, Method};
+
+fn ca() -> J2Hencky {
+    MaterialParams::preset("ca").unwrap().model()
+}
+
+/// A committed state deep in the plastic range (ε̄p ≈ 0.3, rotated Cp⁻¹).
+fn plastic_state(mat: &J2Hencky) -> PointState {
+    let f = Matrix3::new(0.75, 0.1, 0.0, 0.05, 1.1, 0.02, 0.0, -0.03, 1.2);
+    let mut st = PointState::default();
+    for i in 1..=30 {
+        let s = i as f64 / 30.0;
+        st = mat.update(&(Matrix3::identity() + (f - Matrix3::identity()) * s), &st, false).unwrap().state;
+    }
+    st
+}
+
+/// Requirement: the element tangent equals central differences of the element
+/// residual (h = 1e-7, relative error ≤ 1e-6 of the largest entry) for both
+/// elements, on curved cells of the coarse sphere mesh, with a plastic committed
+/// state and a finite displacement; and the mean-dilatation tangent is symmetric.
+#[test]
+fn element_tangents_match_finite_differences_of_the_residual() {
+    let mesh = Mesh::shipped("coarse", 1.0).unwrap().unwrap();
+    let geo = Geometry::new(&mesh, 2);
+    let mat = ca();
+    let st = plastic_state(&mat);
+    for element in [Element::MeanDilatation, Element::Standard] {
+        let model = CellModel { geometry: &geo, material: &mat, element };
+        for c in [0, 17, 555, mesh.n_cells() - 1] {
+            let npe = 10;
+            let ue: Vec<f64> = (0..3 * npe).map(|d| 0.02 * (((d * 37 + c) % 17) as f64 / 17.0 - 0.5)).collect();
+            let mut pts = vec![Point { committed: st, ..Default::default() }; geo.n_quad()];
+            let mut local = Local::new(3 * npe);
+            cell_kernel(&model, c, &ue, &mut pts, &mut local, true).unwrap();
+            let k = local.k.clone();
+            let max = k.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            let h = 1e-7;
+            for d in 0..3 * npe {
+                let mut up = ue.clone();
+                let mut um = ue.clone();
+                up[d] += h;
+                um[d] -= h;
+                let mut lp = Local::new(3 * npe);
+                let mut lm = Local::new(3 * npe);
+                cell_kernel(&model, c, &up, &mut pts, &mut lp, false).unwrap();
+                cell_kernel(&model, c, &um, &mut pts, &mut lm, false).unwrap();
+                for row in 0..3 * npe {
+                    let fd = (lp.r[row] - lm.r[row]) / (2.0 * h);
+                    let an = k[row * 3 * npe + d];
+                    assert!((fd - an).abs() < 1e-6 * max, "{element:?} cell {c} K[{row}][{d}]: {an} vs FD {fd}");
+                }
+            }
+            for i in 0..3 * npe {
+                for j in 0..3 * npe {
+                    let (a, b) = (k[i * 3 * npe + j], k[j * 3 * npe + i]);
+                    assert!((a - b).abs() < 1e-9 * max, "{element:?} cell {c}: asymmetric ({i},{j})");
+                }
+            }
+        }
+    }
+}
+
+/// A unit cube of n³ hexahedra, each split into six Tet10 (Kuhn), with the faces
+/// x = 0, y = 0, z = 0 as symmetry groups.
+fn cube(n: usize) -> Mesh {
+    let id = |i: usize, j: usize, k: usize| (i * (n + 1) + j) * (n + 1) + k;
+    let mut coords: Vec<[f64; 3]> = Vec::new();
+    for i in 0..=n {
+        for j in 0..=n {
+            for k in 0..=n {
+                coords.push([i as f64 / n as f64, j as f64 / n as f64, k as f64 / n as f64]);
+            }
+        }
+    }
+    let mut mid: HashMap<(usize, usize), usize> = HashMap::new();
+    let mut midpoint = |a: usize, b: usize, coords: &mut Vec<[f64; 3]>| {
+        let key = (a.min(b), a.max(b));
+        *mid.entry(key).or_insert_with(|| {
+            let (x, y) = (coords[a], coords[b]);
+            coords.push([(x[0] + y[0]) / 2.0, (x[1] + y[1]) / 2.0, (x[2] + y[2]) / 2.0]);
+            coords.len() - 1
+        })
+    };
+    let mut cells = Vec::new();
+    let mut faces = Vec::new();
+    let mut groups = Vec::new();
+    for i in 0..n {
+        for j in 0..n {
+            for k in 0..n {
+                for perm in [[0, 1, 2], [0, 2, 1], [1, 0, 2], [1, 2, 0], [2, 0, 1], [2, 1, 0]] {
+                    let mut p = [i, j, k];
+                    let mut corners = vec![id(p[0], p[1], p[2])];
+                    for &ax in &perm {
+                        p[ax] += 1;
+                        corners.push(id(p[0], p[1], p[2]));
+                    }
+                    // Orient positively.
+                    let v = |a: usize| nalgebra::Vector3::from(coords[corners[a]]);
+                    if (v(1) - v(0)).cross(&(v(2) - v(0))).dot(&(v(3) - v(0))) < 0.0 {
+                        corners.swap(1, 2);
+                    }
+                    let mut cell = corners.clone();
+                    for &(a, b) in &TET10_EDGES {
+                        cell.push(midpoint(corners[a], corners[b], &mut coords));
+                    }
+                    for tri in [[0, 1, 2], [0, 1, 3], [0, 2, 3], [1, 2, 3]] {
+                        for axis in 0..3 {
+                            if tri.iter().all(|&t| coords[corners[t]][axis] == 0.0) {
+                                let c3 = [corners[tri[0]], corners[tri[1]], corners[tri[2]]];
+                                faces.extend(c3);
+                                faces.push(midpoint(c3[0], c3[1], &mut coords));
+                                faces.push(midpoint(c3[1], c3[2], &mut coords));
+                                faces.push(midpoint(c3[2], c3[0], &mut coords));
+                                groups.push(BoundaryGroup::Symmetry(axis));
+                            }
+                        }
+                    }
+                    cells.extend(cell);
+                }
+            }
+        }
+    }
+    let ncells = cells.len() / 10;
+    Mesh {
+        source: "cube".into(),
+        hash: String::new(),
+        kind: CellKind::Tet10,
+        radius: 1.0,
+        node_tags: (1..=coords.len() as u64).collect(),
+        coords,
+        cells,
+        cell_tags: (1..=ncells as u64).collect(),
+        faces,
+        face_groups: groups,
+    }
+}
+
+/// Requirement: a cube of Tet10 under homogeneous plastic compression (symmetry
+/// rollers on x = 0, y = 0, z = 0, the face z = 1 moved down, lateral faces free)
+/// reproduces the material-point uniaxial solution (loaded along x there, along z
+/// here; `triaxfem material --path
+/// uniaxial`) at every quadrature point, to 1e-8 of σ_y, with the default
+/// mean-dilatation element and with the plain one, up to a log strain of −0.4.
+#[test]
+fn cube_compression_reproduces_the_material_point_solution() {
+    let mesh = cube(2);
+    let geo = Geometry::new(&mesh, 2);
+    let asm = Assembler::new(&mesh);
+    let mut mat = ca();
+    mat.hardening = Hardening::Ludwik { sigma_y0: 37.0, k: 20.0, n: 0.6 };
+    let steps = 20;
+    let eps_end: f64 = -0.4;
+    let reference = run_path(&mat, StrainPath::Uniaxial, eps_end, steps).unwrap();
+    for element in [Element::MeanDilatation, Element::Standard] {
+        let model = CellModel { geometry: &geo, material: &mat, element };
+        let mut dofs = DofMap::symmetry(&mesh);
+        let top: Vec<usize> = (0..mesh.n_nodes()).filter(|&n| (mesh.coords[n][2] - 1.0).abs() < 1e-12).collect();
+        for &n in &top {
+            dofs.fixed[3 * n + 2] = true;
+        }
+        let ndof = asm.n_dofs();
+        let mut solver = LinearSolver::new(&asm.pattern, None, Method::Cholesky, 1).unwrap();
+        let mut points = vec![Point::default(); mesh.n_cells() * geo.n_quad()];
+        let mut u = vec![0.0; ndof];
+        let mut k = vec![0.0; asm.pattern.nnz()];
+        let mut r = vec![0.0; ndof];
+        let mut u_prev = u.clone();
+        for (step, refp) in reference.iter().enumerate() {
+            let uz = refp.strain.exp() - 1.0;
+            // Predictor: near-affine first guess (ν = 0.4), then linear extrapolation.
+            let guess: Vec<f64> = if step == 0 {
+                (0..ndof).map(|d| mesh.coords[d / 3][d % 3] * if d % 3 == 2 { uz } else { -0.4 * uz }).collect()
+            } else {
+                (0..ndof).map(|d| 2.0 * u[d] - u_prev[d]).collect()
+            };
+            u_prev = u.clone();
+            u = guess;
+            for &n in &top {
+                u[3 * n + 2] = uz;
+            }
+            let mut converged = false;
+            for _ in 0..20 {
+                asm.assemble(
+                    &mut points,
+                    geo.n_quad(),
+                    |c, pts, local| {
+                        let mut ue = [0.0; 30];
+                        asm.gather(c, &u, &mut ue);
+                        cell_kernel(&model, c, &ue, pts, local, true)
+                    },
+                    Some(&mut k),
+                    &mut r,
+                )
+                .map_err(|(c, e)| format!("cell {c}: {e}"))
+                .unwrap();
+                let norm: f64 = r.iter().zip(&dofs.fixed).filter(|(_, &f)| !f).map(|(v, _)| v * v).sum::<f64>().sqrt();
+                if norm < 1e-10 * 37.0 {
+                    converged = true;
+                    break;
+                }
+                let mut rhs: Vec<f64> = r.iter().map(|v| -v).collect();
+                apply_constraints(&asm.pattern, &mut k, &mut rhs, &dofs.fixed);
+                solver.factorize(&k).unwrap();
+                solver.solve(&mut rhs).unwrap();
+                for d in 0..ndof {
+                    u[d] += rhs[d];
+                }
+            }
+            assert!(converged, "{element:?} step {step} did not converge");
+            for p in &mut points {
+                p.committed = p.trial;
+            }
+            for p in &points {
+                let s = p.output.cauchy;
+                assert!(
+                    (s[(2, 2)] - refp.cauchy[(0, 0)]).abs() < 1e-8 * 37.0,
+                    "{element:?} step {step}: σzz {} vs {}, σxx {}, eqps {} vs {}",
+                    s[(2, 2)],
+                    refp.cauchy[(0, 0)],
+                    s[(0, 0)],
+                    p.committed.eqps,
+                    refp.eqps
+                );
+                assert!(s[(0, 0)].abs() < 1e-8 * 37.0 && s[(1, 1)].abs() < 1e-8 * 37.0);
+                assert!((p.committed.eqps - refp.eqps).abs() < 1e-9);
+            }
+        }
+        assert!(points[0].committed.eqps > 0.3);
+    }
+}
