@@ -201,3 +201,30 @@ fn perfectly_plastic_mean_contact_pressure_follows_the_published_band() {
     }
     assert!(checked >= 5);
 }
+
+/// Requirement: hydrostatic (5:5:5) compression of CA stiffens sharply as the cell
+/// closes: the slope dF/dε between the last two steps before D = 0.95 is more than
+/// three times the slope in the early plastic range (ε = 0.02–0.04), where the
+/// curve follows the Abbott–Firestone line. Measured on coarse: 696 N and 2505 N
+/// per unit strain (ratio 3.6); medium gives the same final force within 1 %.
+#[test]
+fn hydrostatic_compression_stiffens_as_density_approaches_one() {
+    let mesh = coarse();
+    let ratio: LoadRatio = "5:5:5".parse().unwrap();
+    let mut sim = Simulation::new(&mesh, ca(), ratio, false, SolverSettings::default()).unwrap();
+    let stop = StopCriteria { relative_density: Some(0.95), dominant_strain: None, force: None, max_steps: 1000 };
+    let target = sim.strain_at_density(0.95).unwrap();
+    let outcome = sim.run(&stop, target / 40.0, |_, _| true);
+    assert!(matches!(outcome, Outcome::Completed { .. }), "{outcome:?}");
+    let h = &sim.history;
+    let force_at = |e: f64| {
+        let i = h.iter().position(|r| r.strain[0] >= e).unwrap();
+        let (a, b) = (&h[i - 1], &h[i]);
+        a.force[0] + (b.force[0] - a.force[0]) * (e - a.strain[0]) / (b.strain[0] - a.strain[0])
+    };
+    let early = (force_at(0.04) - force_at(0.02)) / 0.02;
+    let n = h.len();
+    let late = (h[n - 1].force[0] - h[n - 2].force[0]) / (h[n - 1].strain[0] - h[n - 2].strain[0]);
+    assert!((h[n - 1].relative_density - 0.95).abs() < 1e-9);
+    assert!(late > 3.0 * early, "late slope {late} vs early {early}");
+}
