@@ -205,7 +205,10 @@ fn main() -> ExitCode {
         Some(Command::Material { path, strain, steps, material, out }) => {
             material_path(path, strain, steps, &material, out.as_deref())
         }
-        None => run_case(&cli.run),
+        None => match build_configs(&cli.run) {
+            Err(e) => Err((EXIT_INPUT, e)),
+            Ok(configs) => run_cases(configs),
+        },
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -216,13 +219,28 @@ fn main() -> ExitCode {
     }
 }
 
-fn build_config(a: &RunArgs) -> Result<RunConfig, String> {
+/// The run configurations of the command line: one, or the nine Paper III ratios
+/// for `--ratio paper3` (each in `<out>/<ratio>`).
+fn build_configs(a: &RunArgs) -> Result<Vec<RunConfig>, String> {
     let Some(ratio) = &a.ratio else {
         return Err("nothing to do: give --ratio a:b:c (e.g. 5:5:2) or a subcommand (see --help)".into());
     };
+    if ratio.trim() == "paper3" {
+        let m = a.material.resolve()?;
+        let mesh_name = std::path::Path::new(&a.mesh).file_stem().and_then(|s| s.to_str()).unwrap_or("mesh");
+        let base = a.out.clone().unwrap_or_else(|| format!("results/paper3-{}-{mesh_name}", m.name).into());
+        return LoadRatio::paper3()
+            .into_iter()
+            .map(|r| build_config(a, r.clone(), Some(base.join(r.label()))))
+            .collect();
+    }
     let ratio: LoadRatio = ratio.parse().map_err(|e: triaxfem::config::InputError| e.to_string())?;
+    Ok(vec![build_config(a, ratio, a.out.clone())?])
+}
+
+fn build_config(a: &RunArgs, ratio: LoadRatio, out: Option<std::path::PathBuf>) -> Result<RunConfig, String> {
     let m = a.material.resolve()?;
-    let out = a.out.clone().unwrap_or_else(|| RunConfig::default_out(&ratio, &m.name, &a.mesh, a.unconfined));
+    let out = out.unwrap_or_else(|| RunConfig::default_out(&ratio, &m.name, &a.mesh, a.unconfined));
     let config = RunConfig {
         ratio,
         material: m,
@@ -244,25 +262,39 @@ fn build_config(a: &RunArgs) -> Result<RunConfig, String> {
     Ok(config)
 }
 
-fn run_case(a: &RunArgs) -> Result<(), (u8, String)> {
-    let config = build_config(a).map_err(|e| (EXIT_INPUT, e))?;
-    if config.threads > 1 {
-        // Assembly uses the global pool; ignore an already-initialised pool.
-        let _ = rayon::ThreadPoolBuilder::new().num_threads(config.threads).build_global();
-    } else {
-        let _ = rayon::ThreadPoolBuilder::new().num_threads(1).build_global();
+fn run_cases(mut configs: Vec<RunConfig>) -> Result<(), (u8, String)> {
+    let threads = configs[0].threads;
+    // Assembly uses the global pool (results do not depend on its size).
+    let _ = rayon::ThreadPoolBuilder::new().num_threads(threads).build_global();
+    if configs.len() == 1 {
+        return run_case(configs.pop().expect("one"));
     }
+    let mut first_error = None;
+    for config in configs {
+        if let Err(e) = run_case(config) {
+            eprintln!("error: {}", e.1);
+            first_error.get_or_insert(e);
+        }
+    }
+    match first_error {
+        None => Ok(()),
+        Some((code, _)) => Err((code, "at least one run did not complete (see above)".into())),
+    }
+}
+
+fn run_case(config: RunConfig) -> Result<(), (u8, String)> {
     let started = Instant::now();
     let quiet = config.quiet;
     let mut first = true;
     let banner = |config: &RunConfig| {
         eprintln!(
-            "triaxfem: ratio {} ({}), material {}, mesh {}, until D = {} → {}",
+            "triaxfem: ratio {} ({}), material {}, mesh {}, until D = {}{} → {}",
             config.ratio,
             if config.unconfined { "unconfined" } else { "confined" },
             config.material.name,
             config.mesh,
-            a.until_density,
+            config.until_density.map_or("-".to_string(), |d| d.to_string()),
+            config.max_strain.map_or(String::new(), |e| format!(" or strain {e}")),
             config.out.display()
         )
     };

@@ -228,3 +228,26 @@ fn hydrostatic_compression_stiffens_as_density_approaches_one() {
     assert!((h[n - 1].relative_density - 0.95).abs() < 1e-9);
     assert!(late > 3.0 * early, "late slope {late} vs early {early}");
 }
+
+/// Requirement: a numerical failure inside a step becomes a cutback, and after the
+/// smallest step the run stops cleanly: the outcome is incomplete, the message
+/// names the step, the strain and the cause, and the converged history is kept.
+/// Forced here by allowing only two Newton iterations and a smallest increment of
+/// 1e-3: the first steps converge, a later one cannot.
+#[test]
+fn numerical_failure_ends_the_run_incomplete_with_the_history_kept() {
+    let mesh = coarse();
+    let settings = SolverSettings { max_newton: 3, min_step: 1e-3, ..Default::default() };
+    let ratio: LoadRatio = "5:5:2".parse().unwrap();
+    let mut sim = Simulation::new(&mesh, ca(), ratio, false, settings).unwrap();
+    let outcome = sim.run(&strain_stop(0.1), 0.004, |_, _| true);
+    let Outcome::Incomplete { reason } = outcome else { panic!("expected an incomplete run, got {outcome:?}") };
+    let n = sim.history.len();
+    assert!(reason.starts_with(&format!("step {} at dominant strain ", n + 1)), "{reason}");
+    assert!(reason.contains("Newton did not converge in 3 iterations"), "{reason}");
+    assert!(reason.ends_with("the increment fell below 1.0e-3"), "{reason}");
+    assert!(sim.counters.cutbacks >= 2);
+    assert!(n >= 1, "some steps converged before the failure");
+    // The kept history is the converged one: strictly increasing strain.
+    assert!(sim.history.windows(2).all(|w| w[1].strain[0] > w[0].strain[0]));
+}
