@@ -64,9 +64,9 @@ struct RunArgs {
     /// unconfined compression); without it a zero entry holds that punch still.
     #[arg(long)]
     unconfined: bool,
-    /// Threads for assembly and factorisation (results do not depend on it).
-    #[arg(long, default_value_t = 1)]
-    threads: usize,
+    /// Threads for assembly (default: all cores); results do not depend on it.
+    #[arg(long)]
+    threads: Option<usize>,
     /// Element technology: mean-dilatation (locking-free, default) or standard.
     #[arg(long, value_enum, default_value = "mean-dilatation")]
     element: ElementArg,
@@ -251,7 +251,7 @@ fn build_config(a: &RunArgs, ratio: LoadRatio, out: Option<std::path::PathBuf>) 
         steps: a.steps,
         out,
         unconfined: a.unconfined,
-        threads: a.threads.max(1),
+        threads: a.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1),
         element: match a.element {
             ElementArg::MeanDilatation => Element::MeanDilatation,
             ElementArg::Standard => Element::Standard,

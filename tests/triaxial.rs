@@ -251,3 +251,20 @@ fn numerical_failure_ends_the_run_incomplete_with_the_history_kept() {
     // The kept history is the converged one: strictly increasing strain.
     assert!(sim.history.windows(2).all(|w| w[1].strain[0] > w[0].strain[0]));
 }
+
+/// Requirement: the same inputs give bit-identical histories for any thread count
+/// (assembly is deterministic by construction; the factorisation is sequential).
+#[test]
+fn history_is_bit_identical_for_any_thread_count() {
+    let mesh = coarse();
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        pool.install(|| {
+            let sim = simulate(&mesh, ca(), "5:3:2", false, SolverSettings::default(), 0.015, 0.005);
+            triaxfem::output::history_csv(&sim.history)
+        })
+    };
+    let one = run(1);
+    assert_eq!(one, run(2));
+    assert_eq!(one, run(3));
+}

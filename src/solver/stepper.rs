@@ -187,7 +187,12 @@ impl<'m> Simulation<'m> {
         let dofs = DofMap::symmetry(mesh);
         let contact = ContactSurface::new(mesh, &assembler.pattern);
         let order = ordering::nested_dissection(&assembler.graph);
-        let solver = LinearSolver::new(&assembler.pattern, order.as_deref(), settings.method, settings.threads)?;
+        // The factorisation runs on one thread whatever `threads` says: faer's parallel
+        // supernodal kernels are not guaranteed to round identically for different
+        // thread counts, and two threads measured no faster on this 2-core machine
+        // (../shared/solvers.md). Assembly, the other half of the cost, is parallel
+        // and bit-identical for any thread count.
+        let solver = LinearSolver::new(&assembler.pattern, order.as_deref(), settings.method, 1)?;
         let young = material.elastic.mu * (3.0 * material.elastic.lambda + 2.0 * material.elastic.mu)
             / (material.elastic.lambda + material.elastic.mu);
         let penalty_factor =
