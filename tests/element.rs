@@ -80,12 +80,21 @@ fn element_tangents_match_finite_differences_of_the_residual() {
 /// A unit cube of n³ hexahedra, each split into six Tet10 (Kuhn), with the faces
 /// x = 0, y = 0, z = 0 as symmetry groups.
 fn cube(n: usize) -> Mesh {
-    let id = |i: usize, j: usize, k: usize| (i * (n + 1) + j) * (n + 1) + k;
+    block([n, n, n], [1.0, 1.0, 1.0])
+}
+
+/// A box `[0, L_x] × [0, L_y] × [0, L_z]` of `n_x n_y n_z` hexahedra split into Tet10.
+fn block(n: [usize; 3], len: [f64; 3]) -> Mesh {
+    let id = |i: usize, j: usize, k: usize| (i * (n[1] + 1) + j) * (n[2] + 1) + k;
     let mut coords: Vec<[f64; 3]> = Vec::new();
-    for i in 0..=n {
-        for j in 0..=n {
-            for k in 0..=n {
-                coords.push([i as f64 / n as f64, j as f64 / n as f64, k as f64 / n as f64]);
+    for i in 0..=n[0] {
+        for j in 0..=n[1] {
+            for k in 0..=n[2] {
+                coords.push([
+                    len[0] * i as f64 / n[0] as f64,
+                    len[1] * j as f64 / n[1] as f64,
+                    len[2] * k as f64 / n[2] as f64,
+                ]);
             }
         }
     }
@@ -101,9 +110,9 @@ fn cube(n: usize) -> Mesh {
     let mut cells = Vec::new();
     let mut faces = Vec::new();
     let mut groups = Vec::new();
-    for i in 0..n {
-        for j in 0..n {
-            for k in 0..n {
+    for i in 0..n[0] {
+        for j in 0..n[1] {
+            for k in 0..n[2] {
                 for perm in [[0, 1, 2], [0, 2, 1], [1, 0, 2], [1, 2, 0], [2, 0, 1], [2, 1, 0]] {
                     let mut p = [i, j, k];
                     let mut corners = vec![id(p[0], p[1], p[2])];
@@ -244,4 +253,97 @@ fn cube_compression_reproduces_the_material_point_solution() {
         }
         assert!(points[0].committed.eqps > 0.3);
     }
+}
+
+/// Stiffness of a clamped–guided elastic beam: the face x = 0 clamped, every node of
+/// the face x = L moved by `δ` in z (so the end cannot rotate), reaction / δ.
+fn beam_stiffness(element: Element, nu: f64) -> f64 {
+    beam_stiffness_on(element, nu, [10, 1, 2])
+}
+
+fn beam_stiffness_on(element: Element, nu: f64, cells: [usize; 3]) -> f64 {
+    let (l, h) = (10.0, 1.0);
+    let mesh = block(cells, [l, h, h]);
+    let geo = Geometry::new(&mesh, 2);
+    let asm = Assembler::new(&mesh);
+    let mat = J2Hencky {
+        elastic: triaxfem::material::IsotropicElastic::from_young_poisson(4000.0, nu),
+        hardening: Hardening::perfectly_plastic(1e9),
+    };
+    let model = CellModel { geometry: &geo, material: &mat, element };
+    let ndof = asm.n_dofs();
+    let mut fixed = vec![false; ndof];
+    let delta = 1e-4;
+    let mut u = vec![0.0; ndof];
+    for n in 0..mesh.n_nodes() {
+        let x = mesh.coords[n][0];
+        if x == 0.0 || x == l {
+            for d in 0..3 {
+                fixed[3 * n + d] = true;
+            }
+            if x == l {
+                u[3 * n + 2] = delta;
+            }
+        }
+    }
+    let mut points = vec![Point::default(); mesh.n_cells() * geo.n_quad()];
+    let mut k = vec![0.0; asm.pattern.nnz()];
+    let mut r = vec![0.0; ndof];
+    let mut solver = LinearSolver::new(&asm.pattern, None, Method::Cholesky, 1).unwrap();
+    for _ in 0..6 {
+        asm.assemble(
+            &mut points,
+            geo.n_quad(),
+            |c, pts, local| {
+                let mut ue = [0.0; 30];
+                asm.gather(c, &u, &mut ue);
+                cell_kernel(&model, c, &ue, pts, local, true)
+            },
+            Some(&mut k),
+            &mut r,
+        )
+        .unwrap();
+        let mut rhs: Vec<f64> = r.iter().map(|v| -v).collect();
+        apply_constraints(&asm.pattern, &mut k, &mut rhs, &fixed);
+        solver.factorize(&k).unwrap();
+        solver.solve(&mut rhs).unwrap();
+        for d in 0..ndof {
+            u[d] += rhs[d];
+        }
+    }
+    // Reaction on the moved face = sum of internal forces of its z DOFs.
+    let reaction: f64 = (0..mesh.n_nodes()).filter(|&n| mesh.coords[n][0] == l).map(|n| r[3 * n + 2]).sum();
+    reaction / delta
+}
+
+/// Requirement (locking): a slender clamped–guided beam (L/h = 10, two Tet10 layers
+/// through the thickness) bent at small strain, with ν = 0.3 and ν = 0.4999.
+/// Timoshenko's stiffness `1 / (L³/12EI + L/(κGA))` barely depends on ν (−0.5 %
+/// from 0.3 to 0.4999); the clamped ends, which stop the lateral contraction, add a
+/// true 3D stiffening that the mean-dilatation element on a mesh twice as fine in
+/// every direction puts at +3.2 %. Measured on the coarse beam: mean dilatation
+/// +4.5 % (within 1.3 % of that reference), plain element +20 % — the volumetric
+/// locking the default element avoids. Bounds: 3 % and 10 % from the reference.
+#[test]
+fn mean_dilatation_avoids_the_volumetric_locking_of_the_plain_element() {
+    let ratio = |e| beam_stiffness(e, 0.4999) / beam_stiffness(e, 0.3);
+    let md = ratio(Element::MeanDilatation);
+    let plain = ratio(Element::Standard);
+    eprintln!("stiffness ν=0.4999 / ν=0.3: mean dilatation {md:.4}, plain {plain:.4}");
+    let (e, l, h): (f64, f64, f64) = (4000.0, 10.0, 1.0);
+    let timoshenko = |nu: f64| {
+        let g = e / (2.0 * (1.0 + nu));
+        1.0 / (l * l * l / (12.0 * e * h.powi(4) / 12.0) + l / (5.0 / 6.0 * g * h * h))
+    };
+    eprintln!(
+        "Timoshenko: {:.4} N/mm (ν = 0.3); FE mean dilatation {:.4}, plain {:.4}",
+        timoshenko(0.3),
+        beam_stiffness(Element::MeanDilatation, 0.3),
+        beam_stiffness(Element::Standard, 0.3)
+    );
+    let fine = beam_stiffness_on(Element::MeanDilatation, 0.4999, [20, 2, 4])
+        / beam_stiffness_on(Element::MeanDilatation, 0.3, [20, 2, 4]);
+    eprintln!("fine mesh, mean dilatation: {fine:.4}");
+    assert!((md - fine).abs() < 0.03, "mean dilatation: {md} vs reference {fine}");
+    assert!(plain > fine + 0.10, "plain element: {plain} vs reference {fine}");
 }
