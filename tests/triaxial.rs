@@ -268,3 +268,27 @@ fn history_is_bit_identical_for_any_thread_count() {
     assert_eq!(one, run(2));
     assert_eq!(one, run(3));
 }
+
+/// Requirement: a zero ratio entry holds that punch still (closed die on that axis,
+/// the particle pushes on it as it spreads), while `--unconfined` removes it; and
+/// the force criterion stops the run at the first step whose force reaches it.
+#[test]
+fn zero_entries_hold_the_punch_and_unconfined_removes_it_and_force_stops() {
+    let mesh = coarse();
+    let confined = simulate(&mesh, ca(), "5:5:0", false, SolverSettings::default(), 0.03, 0.005);
+    let unconfined = simulate(&mesh, ca(), "5:5:0", true, SolverSettings::default(), 0.03, 0.005);
+    let (c, u) = (confined.history.last().unwrap(), unconfined.history.last().unwrap());
+    assert_eq!(c.displacement[2], 0.0);
+    // Measured at ε = 0.03 on coarse: F_z = 0.45 N against F_x = 15.7 N.
+    assert!(c.force[2] > 0.01 * c.force[0], "the still punch carries load: {:?}", c.force);
+    assert_eq!(u.force[2], 0.0);
+    assert!(c.force[0] > u.force[0], "confinement stiffens: {} vs {}", c.force[0], u.force[0]);
+
+    let ratio: LoadRatio = "5:5:5".parse().unwrap();
+    let mut sim = Simulation::new(&mesh, ca(), ratio, false, SolverSettings::default()).unwrap();
+    let stop = StopCriteria { relative_density: Some(0.95), dominant_strain: None, force: Some(5.0), max_steps: 1000 };
+    let outcome = sim.run(&stop, 0.004, |_, _| true);
+    assert_eq!(outcome, Outcome::Completed { reason: "punch force reached 5 N".into() });
+    let h = &sim.history;
+    assert!(h.last().unwrap().force[0] >= 5.0 && h[h.len() - 2].force.iter().all(|&f| f < 5.0));
+}
