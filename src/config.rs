@@ -170,20 +170,19 @@ impl MaterialParams {
         let f: File = toml::from_str(&text).map_err(|e| fail(e.message().to_string()))?;
         let mut m = Self::preset(f.base.as_deref().unwrap_or("ca"))?;
         m.name = f.name.unwrap_or_else(|| path.file_stem().and_then(|s| s.to_str()).unwrap_or("custom").to_string());
-        for (slot, v) in [
-            (&mut m.young, f.young),
-            (&mut m.nu, f.nu),
-            (&mut m.sigma_y0, f.sigma_y0),
-            (&mut m.k, f.k),
-            (&mut m.n, f.n),
-            (&mut m.radius, f.radius),
-        ] {
+        m.set([f.young, f.nu, f.sigma_y0, f.k, f.n, f.radius]);
+        m.validate()?;
+        Ok(m)
+    }
+
+    /// Override `[E, ν, σ_y0, k, n, R]` where a value is given (not validated here).
+    pub fn set(&mut self, values: [Option<f64>; 6]) {
+        let slots = [&mut self.young, &mut self.nu, &mut self.sigma_y0, &mut self.k, &mut self.n, &mut self.radius];
+        for (slot, v) in slots.into_iter().zip(values) {
             if let Some(v) = v {
                 *slot = v;
             }
         }
-        m.validate()?;
-        Ok(m)
     }
 
     pub fn model(&self) -> J2Hencky {

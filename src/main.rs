@@ -110,18 +110,7 @@ impl MaterialArgs {
             Some(path) => MaterialParams::from_toml(path).map_err(|e| e.to_string())?,
             None => MaterialParams::preset(&self.material).map_err(|e| e.to_string())?,
         };
-        for (slot, v) in [
-            (&mut m.young, self.young),
-            (&mut m.nu, self.nu),
-            (&mut m.sigma_y0, self.sigma_y0),
-            (&mut m.k, self.k),
-            (&mut m.n, self.n),
-            (&mut m.radius, self.radius),
-        ] {
-            if let Some(v) = v {
-                *slot = v;
-            }
-        }
+        m.set([self.young, self.nu, self.sigma_y0, self.k, self.n, self.radius]);
         m.validate().map_err(|e| e.to_string())?;
         Ok(m)
     }

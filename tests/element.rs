@@ -77,6 +77,23 @@ fn element_tangents_match_finite_differences_of_the_residual() {
     }
 }
 
+/// Global tangent `k` and residual `r` at `u` (trial states into `points`).
+fn assemble(asm: &Assembler, model: &CellModel, u: &[f64], points: &mut [Point], k: &mut [f64], r: &mut [f64]) {
+    asm.assemble(
+        points,
+        model.geometry.n_quad(),
+        |c, pts, local| {
+            let mut ue = [0.0; 30];
+            asm.gather(c, u, &mut ue);
+            cell_kernel(model, c, &ue, pts, local, true)
+        },
+        Some(k),
+        r,
+    )
+    .map_err(|(c, e)| format!("cell {c}: {e}"))
+    .unwrap();
+}
+
 /// A unit cube of n³ hexahedra, each split into six Tet10 (Kuhn), with the faces
 /// x = 0, y = 0, z = 0 as symmetry groups.
 fn cube(n: usize) -> Mesh {
@@ -206,19 +223,7 @@ fn cube_compression_reproduces_the_material_point_solution() {
             }
             let mut converged = false;
             for _ in 0..20 {
-                asm.assemble(
-                    &mut points,
-                    geo.n_quad(),
-                    |c, pts, local| {
-                        let mut ue = [0.0; 30];
-                        asm.gather(c, &u, &mut ue);
-                        cell_kernel(&model, c, &ue, pts, local, true)
-                    },
-                    Some(&mut k),
-                    &mut r,
-                )
-                .map_err(|(c, e)| format!("cell {c}: {e}"))
-                .unwrap();
+                assemble(&asm, &model, &u, &mut points, &mut k, &mut r);
                 let norm: f64 = r.iter().zip(&dofs.fixed).filter(|(_, &f)| !f).map(|(v, _)| v * v).sum::<f64>().sqrt();
                 if norm < 1e-10 * 37.0 {
                     converged = true;
@@ -291,18 +296,7 @@ fn beam_stiffness_on(element: Element, nu: f64, cells: [usize; 3]) -> f64 {
     let mut r = vec![0.0; ndof];
     let mut solver = LinearSolver::new(&asm.pattern, None, Method::Cholesky, 1).unwrap();
     for _ in 0..6 {
-        asm.assemble(
-            &mut points,
-            geo.n_quad(),
-            |c, pts, local| {
-                let mut ue = [0.0; 30];
-                asm.gather(c, &u, &mut ue);
-                cell_kernel(&model, c, &ue, pts, local, true)
-            },
-            Some(&mut k),
-            &mut r,
-        )
-        .unwrap();
+        assemble(&asm, &model, &u, &mut points, &mut k, &mut r);
         let mut rhs: Vec<f64> = r.iter().map(|v| -v).collect();
         apply_constraints(&asm.pattern, &mut k, &mut rhs, &fixed);
         solver.factorize(&k).unwrap();

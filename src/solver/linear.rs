@@ -83,6 +83,26 @@ pub struct LinearSolver {
     pub ldlt_fallbacks: usize,
 }
 
+/// Numeric `L D Lᵀ` of the lower triangle of `a` into `l`. faer reports exact zero
+/// pivots only; non-finite factor entries are reported as singular too.
+fn ldlt_numeric(
+    symbolic: &SymbolicCholesky<usize>,
+    l: &mut [f64],
+    a: SparseColMatRef<'_, usize, f64>,
+    par: Par,
+    stack: &mut MemStack,
+) -> Result<(), LinearError> {
+    symbolic
+        .factorize_numeric_ldlt::<f64>(l, a, Side::Lower, LdltRegularization::default(), par, stack, Default::default())
+        .map_err(|e| match e {
+            faer::linalg::cholesky::ldlt::factor::LdltError::ZeroPivot { index } => LinearError::Singular { index },
+        })?;
+    if !l.iter().all(|v| v.is_finite()) {
+        return Err(LinearError::Singular { index: 0 });
+    }
+    Ok(())
+}
+
 /// Statistics of the symbolic analysis.
 #[derive(Debug, Clone, Copy, serde::Serialize)]
 pub struct FactorStats {
@@ -202,50 +222,12 @@ impl LinearSolver {
                     if !self.fallback {
                         return Err(LinearError::NotPositiveDefinite { index });
                     }
-                    let stack = MemStack::new(&mut self.buffer);
-                    symbolic
-                        .factorize_numeric_ldlt::<f64>(
-                            l,
-                            a,
-                            Side::Lower,
-                            LdltRegularization::default(),
-                            par,
-                            stack,
-                            Default::default(),
-                        )
-                        .map_err(|e| match e {
-                            faer::linalg::cholesky::ldlt::factor::LdltError::ZeroPivot { index } => {
-                                LinearError::Singular { index }
-                            }
-                        })?;
-                    if !l.iter().all(|v| v.is_finite()) {
-                        return Err(LinearError::Singular { index: 0 });
-                    }
+                    ldlt_numeric(symbolic, l, a, par, MemStack::new(&mut self.buffer))?;
                     *ldlt = true;
                     self.ldlt_fallbacks += 1;
                 }
             }
-            Factor::Ldlt { symbolic, l } => {
-                symbolic
-                    .factorize_numeric_ldlt::<f64>(
-                        l,
-                        a,
-                        Side::Lower,
-                        LdltRegularization::default(),
-                        par,
-                        stack,
-                        Default::default(),
-                    )
-                    .map_err(|e| match e {
-                        faer::linalg::cholesky::ldlt::factor::LdltError::ZeroPivot { index } => {
-                            LinearError::Singular { index }
-                        }
-                    })?;
-                // faer's LDLT does not report tiny or non-finite pivots; check them.
-                if !l.iter().all(|v| v.is_finite()) {
-                    return Err(LinearError::Singular { index: 0 });
-                }
-            }
+            Factor::Ldlt { symbolic, l } => ldlt_numeric(symbolic, l, a, par, stack)?,
             Factor::Lu { symbolic, numeric } => {
                 symbolic.factorize_numeric_lu::<f64>(numeric, a, par, stack, Default::default()).map_err(
                     |e| match e {
