@@ -251,7 +251,21 @@ fn build_config(a: &RunArgs, ratio: LoadRatio, out: Option<std::path::PathBuf>) 
     Ok(config)
 }
 
+/// Set by the first Ctrl-C / SIGTERM: the run stops after the step in progress.
+static INTERRUPTED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+fn install_interrupt_handler() {
+    let _ = ctrlc::set_handler(|| {
+        if INTERRUPTED.swap(true, std::sync::atomic::Ordering::SeqCst) {
+            // A second signal: stop at once (the history of converged steps is on disk).
+            std::process::exit(130);
+        }
+        eprintln!("triaxfem: interrupted; stopping after the step in progress (again to quit at once)");
+    });
+}
+
 fn run_cases(mut configs: Vec<RunConfig>) -> Result<(), (u8, String)> {
+    install_interrupt_handler();
     let threads = configs[0].threads;
     // Assembly uses the global pool (results do not depend on its size).
     let _ = rayon::ThreadPoolBuilder::new().num_threads(threads).build_global();
@@ -260,6 +274,9 @@ fn run_cases(mut configs: Vec<RunConfig>) -> Result<(), (u8, String)> {
     }
     let mut first_error = None;
     for config in configs {
+        if INTERRUPTED.load(std::sync::atomic::Ordering::SeqCst) {
+            break;
+        }
         if let Err(e) = run_case(config) {
             eprintln!("error: {}", e.1);
             first_error.get_or_insert(e);
@@ -308,7 +325,7 @@ fn run_case(config: RunConfig) -> Result<(), (u8, String)> {
                 started.elapsed().as_secs_f64()
             );
         }
-        true
+        !INTERRUPTED.load(std::sync::atomic::Ordering::SeqCst)
     });
     match result {
         Err(e) => {

@@ -154,3 +154,36 @@ fn a_short_run_writes_a_self_describing_directory() {
     assert!(summary["timing"]["total_s"].as_f64().unwrap() > 0.0);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Requirement: Ctrl-C (SIGINT) ends a run after the step in progress; the
+/// converged history stays on disk and the summary says `completed: false`,
+/// `stop_reason: "interrupted"`, with exit code 3.
+#[test]
+fn interrupt_keeps_the_history_and_marks_the_run_incomplete() {
+    let dir = temp_dir("interrupt");
+    let out = dir.join("r");
+    let child = Command::new(env!("CARGO_BIN_EXE_triaxfem"))
+        .args(["--ratio", "5:5:5", "--mesh", "coarse", "--quiet", "--threads", "1", "--out"])
+        .arg(&out)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let history = out.join("history.csv");
+    let t0 = std::time::Instant::now();
+    while std::fs::read_to_string(&history).map_or(0, |h| h.lines().count()) < 3 {
+        assert!(t0.elapsed().as_secs() < 120, "the run did not start");
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    let status = Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
+    assert!(status.success());
+    let output = child.wait_with_output().unwrap();
+    assert_eq!(output.status.code(), Some(3), "{}", String::from_utf8_lossy(&output.stderr));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["completed"], false);
+    assert_eq!(summary["stop_reason"], "interrupted");
+    let rows = std::fs::read_to_string(&history).unwrap().lines().count() - 1;
+    assert_eq!(summary["counters"]["load_steps"].as_u64().unwrap() as usize, rows);
+    assert!(rows >= 2 && (summary["final"]["relative_density"].as_f64().unwrap()) < 0.95);
+    let _ = std::fs::remove_dir_all(&dir);
+}
