@@ -48,6 +48,8 @@ pub struct SolverSettings {
     pub min_step: f64,
     /// Largest load increment (dominant strain).
     pub max_step: f64,
+    /// Threads of the assembly pool, for the run record (the caller sizes the rayon
+    /// pool; the factorisation is always sequential, see `Simulation::new`).
     pub threads: usize,
     pub method: Method,
 }
