@@ -140,19 +140,16 @@ pub fn execute(
         force: config.max_force,
         max_steps: 100 * config.steps,
     };
-    let target = match (config.until_density.and_then(|d| sim.strain_at_density(d)), config.max_strain) {
-        (Some(a), Some(b)) => a.min(b),
-        (Some(a), None) => a,
-        (None, Some(b)) => b,
-        (None, None) => 0.2,
-    };
+    let (target, _) = sim.target_strain(&stop);
     let history_path = config.out.join("history.csv");
     let mut write_err: Option<std::io::Error> = None;
     let outcome = {
-        let hist_so_far = std::cell::RefCell::new(Vec::new());
+        // The callback cannot borrow `sim.history` while `run` holds `sim`, so it
+        // keeps its own copy of the converged records to write after every step.
+        let mut so_far = Vec::new();
         sim.run(&stop, target / config.steps as f64, |rec, counters| {
-            hist_so_far.borrow_mut().push(*rec);
-            if let Err(e) = write_atomic(&history_path, history_csv(&hist_so_far.borrow()).as_bytes()) {
+            so_far.push(*rec);
+            if let Err(e) = write_atomic(&history_path, history_csv(&so_far).as_bytes()) {
                 write_err = Some(e);
                 return false;
             }

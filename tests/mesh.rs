@@ -47,8 +47,8 @@ fn shipped_meshes_load_with_all_groups() {
 /// Requirement: the gmsh → internal Tet10 permutation is right: in every cell of every
 /// shipped mesh each mid-edge node `4 + k` lies next to the midpoint of its edge
 /// `TET10_EDGES[k]` (within a tenth of the edge length: curved edges bow out by
-/// their sagitta h²/(8R), a few percent of h), and much farther from the other
-/// edges' midpoints whenever those are distinct.
+/// their sagitta h²/(8R), a few percent of h). A swapped pair of nodes would put
+/// each on another edge, half an edge length or more from that edge's midpoint.
 #[test]
 fn tet10_node_permutation_matches_the_geometry() {
     for name in ["coarse", "medium", "paper"] {
@@ -308,7 +308,7 @@ fn rejects_wrong_version_and_foreign_files() {
 fn rejects_truncated_files() {
     let bytes = read("octant-coarse.msh");
     let msg = err_text(&bytes[..bytes.len() / 2]);
-    assert!(msg.contains("unexpected end of file") || msg.contains("expected"), "{msg}");
+    assert!(msg.starts_with("line ") && msg.contains("unexpected end of file"), "{msg}");
     let bin = read("octant-coarse-binary.msh");
     let msg = err_text(&bin[..bin.len() / 2]);
     assert!(msg.starts_with("byte "), "{msg}");

@@ -90,10 +90,12 @@ fn punch_force_equals_pressure_integral_and_reactions() {
     }
 }
 
-/// Requirement: Newton converges quadratically in a plastic step: once the
-/// contact set has settled, each residual ratio is bounded by C · (previous)²;
-/// we check the last two iterations of a plastic step with C = 1e3 (a linear rate
-/// would need ratios ≫ the square of the previous one).
+/// Requirement: Newton converges quadratically in a plastic step: once the contact
+/// set has settled (here: residual ratio below 10⁻³), each ratio is bounded by
+/// `100 r_k²`. Pairs whose second ratio is within 100× of the round-off floor (the
+/// last, converged ratio) are left out. Measured trace on coarse 5:5:5 at ε = 0.02:
+/// 0.34, 0.46, 0.11, 0.061, 4.5e-3, 1.2e-3, 5.0e-5, 4.7e-8, 1.9e-12, 1.6e-12 (floor);
+/// a linear rate of 0.1 from 5e-5 would give 5e-6 ≫ 100 · (5e-5)² = 2.5e-7.
 #[test]
 fn newton_converges_quadratically_in_a_plastic_step() {
     let mesh = coarse();
@@ -101,11 +103,13 @@ fn newton_converges_quadratically_in_a_plastic_step() {
     let sim = simulate(&mesh, ca(), "5:5:5", false, settings, 0.02, 0.005);
     assert!(sim.history.last().unwrap().max_eqps > 0.01, "the step is plastic");
     let t = &sim.newton_trace;
-    assert!(t.len() >= 3, "{t:?}");
-    let n = t.len();
-    // The tail of the trace: r_{k+1} ≤ C r_k² while r_k is above round-off.
-    let (a, b) = (t[n - 3], t[n - 2]);
-    assert!(b <= 1e3 * a * a, "not quadratic: {t:?}");
+    let floor = *t.last().unwrap();
+    let pairs: Vec<(f64, f64)> =
+        t.windows(2).map(|w| (w[0], w[1])).filter(|&(a, b)| a < 1e-3 && b > 100.0 * floor).collect();
+    assert!(!pairs.is_empty(), "no iterations in the asymptotic range: {t:?}");
+    for (a, b) in pairs {
+        assert!(b <= 100.0 * a * a, "not quadratic ({a:.2e} → {b:.2e}): {t:?}");
+    }
 }
 
 /// Requirement: plastic flow is isochoric; the particle's volume changes only

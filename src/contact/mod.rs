@@ -64,6 +64,22 @@ pub struct ContactSummary {
     pub signature: u64,
 }
 
+/// What the contact points are pressed by: the punches, the penalty `ε` (MPa/mm)
+/// and one multiplier `[λ_x, λ_y, λ_z]` per contact point.
+#[derive(Debug, Clone, Copy)]
+pub struct ContactLoad<'a> {
+    pub punches: Punches,
+    pub penalty: f64,
+    pub multipliers: &'a [[f64; 3]],
+}
+
+impl ContactLoad<'_> {
+    /// The trial pressure `λ − ε g` of point `k` and punch `i` (negative: no contact).
+    fn pressure(&self, k: usize, i: usize, gap: f64) -> f64 {
+        self.multipliers[k][i] - self.penalty * gap
+    }
+}
+
 /// The three punches: current plane positions `h_i` and which are present.
 #[derive(Debug, Clone, Copy)]
 pub struct Punches {
@@ -127,19 +143,16 @@ impl ContactSurface {
     }
 
     /// Add the contact residual (and tangent, if `matrix` is given) to the global
-    /// arrays and summarise the contact state. `multipliers` has one `[λ_x, λ_y, λ_z]`
-    /// per contact point.
-    #[allow(clippy::too_many_arguments)]
+    /// arrays and summarise the contact state.
     pub fn assemble(
         &self,
         coords: &[[f64; 3]],
         u: &[f64],
-        punches: &Punches,
-        penalty: f64,
-        multipliers: &[[f64; 3]],
+        load: &ContactLoad,
         mut matrix: Option<&mut [f64]>,
         residual: &mut [f64],
     ) -> ContactSummary {
+        let (punches, penalty) = (&load.punches, load.penalty);
         let nf = self.nodes_per_face;
         let nq = self.shape.len();
         let mut s = ContactSummary::default();
@@ -154,7 +167,7 @@ impl ContactSurface {
                     }
                     let gap = punches.position[i] - x[i];
                     s.max_penetration = s.max_penetration.max(-gap);
-                    let p = multipliers[k][i] - penalty * gap;
+                    let p = load.pressure(k, i, gap);
                     if p <= 0.0 {
                         continue;
                     }
@@ -183,28 +196,9 @@ impl ContactSurface {
         s
     }
 
-    /// Uzawa update `λ ← ⟨λ − ε g⟩` at every point.
-    pub fn update_multipliers(
-        &self,
-        coords: &[[f64; 3]],
-        u: &[f64],
-        punches: &Punches,
-        penalty: f64,
-        multipliers: &mut [[f64; 3]],
-    ) {
-        let p = self.pressures(coords, u, punches, penalty, multipliers);
-        multipliers.copy_from_slice(&p);
-    }
-
-    /// Contact pressure (per reference area, MPa) of every contact point and punch.
-    pub fn pressures(
-        &self,
-        coords: &[[f64; 3]],
-        u: &[f64],
-        punches: &Punches,
-        penalty: f64,
-        multipliers: &[[f64; 3]],
-    ) -> Vec<[f64; 3]> {
+    /// Contact pressure (per reference area, MPa) of every contact point and punch;
+    /// the Uzawa update is `λ ← pressures(…)`.
+    pub fn pressures(&self, coords: &[[f64; 3]], u: &[f64], load: &ContactLoad) -> Vec<[f64; 3]> {
         let nq = self.shape.len();
         let mut out = vec![[0.0; 3]; self.n_points()];
         for f in 0..self.n_faces() {
@@ -212,8 +206,8 @@ impl ContactSurface {
                 let k = f * nq + q;
                 let x = self.point(f, q, coords, u);
                 for i in 0..3 {
-                    if punches.present[i] {
-                        out[k][i] = (multipliers[k][i] - penalty * (punches.position[i] - x[i])).max(0.0);
+                    if load.punches.present[i] {
+                        out[k][i] = load.pressure(k, i, load.punches.position[i] - x[i]).max(0.0);
                     }
                 }
             }

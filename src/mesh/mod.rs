@@ -153,7 +153,7 @@ impl Mesh {
         let raw = msh::parse(bytes)?;
         let mut mesh = build(&raw, path)?;
         mesh.hash = format!("{:016x}", fnv1a(bytes));
-        check_octant(&raw, &mut mesh)?;
+        check_octant(&mut mesh)?;
         for x in &mut mesh.coords {
             for v in x.iter_mut() {
                 *v *= radius;
@@ -370,7 +370,7 @@ fn build(raw: &msh::RawMsh, path: &Path) -> Result<Mesh, MeshErrorKind> {
 /// The unit octant: all nodes in `x, y, z ≥ 0`, `|x| ≤ 1`; nodes of a symmetry group
 /// on their plane, nodes of the curved group on the sphere. Coordinates within the
 /// tolerance of a plane are snapped onto it (gmsh writes 1e-17 for 0).
-fn check_octant(_raw: &msh::RawMsh, mesh: &mut Mesh) -> Result<(), MeshErrorKind> {
+fn check_octant(mesh: &mut Mesh) -> Result<(), MeshErrorKind> {
     let tol = ON_SURFACE_TOL;
     let bad = |mesh: &Mesh, n: usize, why: &'static str| {
         let x = mesh.coords[n];

@@ -60,6 +60,9 @@ pub struct Pattern {
     pub n: usize,
     pub col_ptr: Vec<usize>,
     pub row_idx: Vec<usize>,
+    /// Position of the diagonal entry of every column (found once, used by every
+    /// constraint application).
+    pub diag: Vec<usize>,
 }
 
 impl Pattern {
@@ -76,7 +79,14 @@ impl Pattern {
                 col_ptr.push(row_idx.len());
             }
         }
-        Pattern { n: 3 * n_nodes, col_ptr, row_idx }
+        let n = 3 * n_nodes;
+        let diag = (0..n)
+            .map(|c| {
+                col_ptr[c]
+                    + row_idx[col_ptr[c]..col_ptr[c + 1]].binary_search(&c).expect("the diagonal is in the pattern")
+            })
+            .collect();
+        Pattern { n, col_ptr, row_idx, diag }
     }
 
     pub fn nnz(&self) -> usize {
@@ -249,20 +259,8 @@ impl Assembler {
 /// and the right-hand side zeroed on fixed DOFs, so `du = 0` there. The result stays
 /// symmetric, so Cholesky still applies.
 pub fn apply_constraints(pattern: &Pattern, values: &mut [f64], rhs: &mut [f64], fixed: &[bool]) {
-    let diag_scale = {
-        let (mut s, mut n) = (0.0, 0usize);
-        for col in 0..pattern.n {
-            if let Some(p) = pattern.find(col, col) {
-                s += values[p].abs();
-                n += 1;
-            }
-        }
-        if n > 0 && s > 0.0 {
-            s / n as f64
-        } else {
-            1.0
-        }
-    };
+    let sum: f64 = pattern.diag.iter().map(|&p| values[p].abs()).sum();
+    let diag_scale = if sum > 0.0 { sum / pattern.n as f64 } else { 1.0 };
     for col in 0..pattern.n {
         for p in pattern.col_ptr[col]..pattern.col_ptr[col + 1] {
             let row = pattern.row_idx[p];

@@ -16,11 +16,9 @@
 
 use std::time::Instant;
 
-use rayon::prelude::*;
-
 use crate::config::LoadRatio;
-use crate::contact::{ContactSummary, ContactSurface, Punches};
-use crate::material::{J2Hencky, MaterialFailure, PointState};
+use crate::contact::{ContactLoad, ContactSummary, ContactSurface, Punches};
+use crate::material::{J2Hencky, MaterialFailure};
 use crate::mesh::Mesh;
 
 use super::assembly::{apply_constraints, Assembler};
@@ -173,6 +171,8 @@ pub struct Simulation<'m> {
     prev_u: Option<Vec<f64>>,
     /// Residual ratios `‖R‖ / ref` of every Newton iteration of the last step.
     pub newton_trace: Vec<f64>,
+    /// Print every Newton iteration (`TRIAXFEM_DEBUG` set when the simulation was built).
+    debug: bool,
 }
 
 impl<'m> Simulation<'m> {
@@ -229,11 +229,17 @@ impl<'m> Simulation<'m> {
             r: vec![0.0; n],
             prev_u: None,
             newton_trace: Vec::new(),
+            debug: std::env::var_os("TRIAXFEM_DEBUG").is_some(),
         })
     }
 
     pub fn radius(&self) -> f64 {
         self.mesh.radius
+    }
+
+    /// The contact load of the current multipliers for the punches `punches`.
+    fn load(&self, punches: &Punches) -> ContactLoad<'_> {
+        ContactLoad { punches: *punches, penalty: self.penalty, multipliers: &self.multipliers }
     }
 
     /// Punch planes for a dominant displacement `u_dom`.
@@ -265,12 +271,11 @@ impl<'m> Simulation<'m> {
             return Err(StepFailure::Material { element: self.mesh.cell_tags[c], failure });
         }
         let t1 = Instant::now();
+        let load = ContactLoad { punches: *punches, penalty: self.penalty, multipliers: &self.multipliers };
         let summary = self.contact.assemble(
             &self.mesh.coords,
             u,
-            punches,
-            self.penalty,
-            &self.multipliers,
+            &load,
             if tangent { Some(&mut self.k) } else { None },
             &mut self.r,
         );
@@ -288,7 +293,6 @@ impl<'m> Simulation<'m> {
         let punches = self.punches(u_dom);
         let r_len = self.radius();
         let floor = 1e-6 * self.material.hardening.initial_yield() * r_len * r_len;
-        let saved_multipliers = self.multipliers.clone();
         let mut iterations = 0;
         self.newton_trace.clear();
         'uzawa: for round in 0..self.settings.max_uzawa {
@@ -299,14 +303,13 @@ impl<'m> Simulation<'m> {
             for it in 0..self.settings.max_newton {
                 let norm = self.residual_norm();
                 if !norm.is_finite() {
-                    self.multipliers = saved_multipliers;
                     return Err(StepFailure::NotFinite);
                 }
                 let contact_norm = summary.force.iter().map(|f| f * f).sum::<f64>().sqrt();
                 let reference = contact_norm.max(floor);
                 let ratio = norm / reference;
                 self.newton_trace.push(ratio);
-                if std::env::var_os("TRIAXFEM_DEBUG").is_some() {
+                if self.debug {
                     eprintln!(
                         "  uzawa {round} it {it}: |R|/ref {ratio:.3e} du {last_du:.3e} active {} changed {} pen {:.3e}",
                         summary.active,
@@ -326,17 +329,10 @@ impl<'m> Simulation<'m> {
                     if summary.max_penetration <= self.settings.penetration_tol * r_len {
                         return Ok((u, iterations, summary));
                     }
-                    self.contact.update_multipliers(
-                        &self.mesh.coords,
-                        &u,
-                        &punches,
-                        self.penalty,
-                        &mut self.multipliers,
-                    );
+                    self.multipliers = self.contact.pressures(&self.mesh.coords, &u, &self.load(&punches));
                     continue 'uzawa;
                 }
                 if it + 1 == self.settings.max_newton {
-                    self.multipliers = saved_multipliers;
                     return Err(StepFailure::NotConverged { iterations: it + 1, ratio });
                 }
                 // Newton correction.
@@ -366,21 +362,17 @@ impl<'m> Simulation<'m> {
                                 break;
                             }
                         }
-                        Err(e) if s < 0.1 => {
-                            self.multipliers = saved_multipliers;
-                            return Err(e);
-                        }
+                        Err(e) if s < 0.1 => return Err(e),
                         Err(_) => {}
                     }
                     s *= 0.5;
                 }
                 last_du = s * rhs.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-                if std::env::var_os("TRIAXFEM_DEBUG").is_some() && s < 1.0 {
+                if self.debug && s < 1.0 {
                     eprintln!("    line search step {s}");
                 }
             }
         }
-        self.multipliers = saved_multipliers;
         let penetration = self.assemble(&u, &punches, false).map(|s| s.max_penetration).unwrap_or(f64::NAN);
         Err(StepFailure::Uzawa { penetration })
     }
@@ -459,12 +451,7 @@ impl<'m> Simulation<'m> {
     ) -> Outcome {
         let t0 = Instant::now();
         let r = self.radius();
-        let target = match (stop.relative_density.and_then(|d| self.strain_at_density(d)), stop.dominant_strain) {
-            (Some(a), Some(b)) => a.min(b),
-            (Some(a), None) => a,
-            (None, Some(b)) => b,
-            (None, None) => 0.999,
-        };
+        let (target, target_reason) = self.target_strain(stop);
         let mut step = initial_step.min(self.settings.max_step);
         let mut last_increment = 0.0;
         let outcome = loop {
@@ -474,7 +461,7 @@ impl<'m> Simulation<'m> {
             let eps_dom = self.u_dom / r;
             let remaining = target - eps_dom;
             if remaining <= 1e-12 {
-                break Outcome::Completed { reason: self.stop_reason(stop, target) };
+                break Outcome::Completed { reason: target_reason };
             }
             let inc = step.min(remaining);
             let new_u_dom = self.u_dom + inc * r;
@@ -488,6 +475,8 @@ impl<'m> Simulation<'m> {
                     }
                 }
             }
+            // Uzawa updates inside a failed step must not leak into its retry.
+            let committed_multipliers = self.multipliers.clone();
             match self.solve_step(u0, new_u_dom) {
                 Ok((u, iterations, summary)) => {
                     self.prev_u = Some(std::mem::replace(&mut self.u, u));
@@ -514,6 +503,7 @@ impl<'m> Simulation<'m> {
                 }
                 Err(failure) => {
                     self.counters.cutbacks += 1;
+                    self.multipliers = committed_multipliers;
                     for p in &mut self.points {
                         p.trial = p.committed;
                     }
@@ -535,14 +525,16 @@ impl<'m> Simulation<'m> {
         outcome
     }
 
-    fn stop_reason(&self, stop: &StopCriteria, target: f64) -> String {
-        match (stop.relative_density, stop.dominant_strain) {
-            (Some(d), Some(e)) if e < target + 1e-12 && self.strain_at_density(d).is_none_or(|s| e < s) => {
-                format!("dominant strain reached {e}")
-            }
-            (Some(d), _) => format!("relative density reached {d}"),
-            (None, Some(e)) => format!("dominant strain reached {e}"),
-            (None, None) => "cell closed".to_string(),
+    /// The dominant strain at which the strain-type criteria stop the run, and the
+    /// stop reason it stands for: the smaller of the strain at the density limit and
+    /// the strain limit (without either, the strain at which the cell would close).
+    pub fn target_strain(&self, stop: &StopCriteria) -> (f64, String) {
+        let by_density = stop.relative_density.and_then(|d| Some((self.strain_at_density(d)?, d)));
+        match (by_density, stop.dominant_strain) {
+            (Some((s, d)), Some(e)) if s <= e => (s, format!("relative density reached {d}")),
+            (Some((s, d)), None) => (s, format!("relative density reached {d}")),
+            (_, Some(e)) => (e, format!("dominant strain reached {e}")),
+            (None, None) => (0.999, "cell closed".to_string()),
         }
     }
 
@@ -556,7 +548,7 @@ impl<'m> Simulation<'m> {
         let _ = self.assemble(&u, &punches, false);
         // Remove the contact part: only internal forces are reactions of the rollers.
         let mut contact = vec![0.0; self.r.len()];
-        self.contact.assemble(&self.mesh.coords, &u, &punches, self.penalty, &self.multipliers, None, &mut contact);
+        self.contact.assemble(&self.mesh.coords, &u, &self.load(&punches), None, &mut contact);
         self.points = saved;
         let mut out = [0.0; 3];
         for (d, &fixed) in self.dofs.fixed.iter().enumerate() {
@@ -571,15 +563,7 @@ impl<'m> Simulation<'m> {
     pub fn contact_nodal_sum(&self) -> [f64; 3] {
         let punches = self.punches(self.u_dom);
         let mut contact = vec![0.0; self.u.len()];
-        self.contact.assemble(
-            &self.mesh.coords,
-            &self.u,
-            &punches,
-            self.penalty,
-            &self.multipliers,
-            None,
-            &mut contact,
-        );
+        self.contact.assemble(&self.mesh.coords, &self.u, &self.load(&punches), None, &mut contact);
         let mut out = [0.0; 3];
         for (d, v) in contact.iter().enumerate() {
             out[d % 3] += v;
@@ -590,21 +574,11 @@ impl<'m> Simulation<'m> {
     /// Every contact point of punch z: (distance from the z axis, gap, pressure).
     pub fn contact_profile(&self) -> Vec<(f64, f64, f64)> {
         let punches = self.punches(self.u_dom);
-        let pr = self.contact.pressures(&self.mesh.coords, &self.u, &punches, self.penalty, &self.multipliers);
+        let pr = self.contact.pressures(&self.mesh.coords, &self.u, &self.load(&punches));
         let pts = self.contact.positions(&self.mesh.coords, &self.u);
         pts.iter()
             .zip(&pr)
             .map(|(x, p)| ((x[0] * x[0] + x[1] * x[1]).sqrt(), punches.position[2] - x[2], p[2]))
             .collect()
-    }
-
-    /// The committed material states (for checks).
-    pub fn committed_states(&self) -> Vec<PointState> {
-        self.points.iter().map(|p| p.committed).collect()
-    }
-
-    /// von Mises stress at every material point (MPa).
-    pub fn von_mises(&self) -> Vec<f64> {
-        self.points.par_iter().map(|p| crate::material::j2::von_mises(&p.output.cauchy)).collect()
     }
 }
