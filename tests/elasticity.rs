@@ -105,7 +105,10 @@ fn uniform_pressure_gives_the_closed_form_hydrostatic_solution() {
 
 /// Requirement: the consistent pressure load integrates to the exact resultant:
 /// on the octant the x component of `−p ∫ n dA` over the curved surface is the
-/// pressure on the projected quarter disc, `−p π R² / 4`.
+/// pressure on the projected quarter disc, `−p π R² / 4`. On the discrete surface
+/// it equals the area of the discrete flat face, which differs from π/4 only by the
+/// quadratic geometry error: measured 2.6e-7 on coarse (its volume error is 3e-6
+/// relative), so 2e-6 bounds it.
 #[test]
 fn pressure_load_resultant_equals_projected_area() {
     let mesh = Mesh::shipped("coarse", 1.0).unwrap().unwrap();
@@ -113,7 +116,7 @@ fn pressure_load_resultant_equals_projected_area() {
     for i in 0..3 {
         let total: f64 = (0..mesh.n_nodes()).map(|n| f[3 * n + i]).sum();
         let exact = -std::f64::consts::PI / 4.0;
-        assert!((total - exact).abs() < 2e-4, "component {i}: {total} vs {exact}");
+        assert!((total - exact).abs() < 2e-6, "component {i}: {total} vs {exact}");
     }
 }
 
