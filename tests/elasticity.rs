@@ -242,3 +242,28 @@ fn nested_dissection_ordering_reduces_fill() {
         with_amd.factor_nonzeros
     );
 }
+
+/// Requirement: the ordering is the same on every call, even when simulations on
+/// other threads order their meshes at the same moment (METIS keeps its random
+/// generator in global state; a race there changed the factor's rounding and broke
+/// bit-identical histories in CI).
+#[test]
+fn nested_dissection_is_deterministic_under_concurrent_calls() {
+    let mesh = Mesh::shipped("coarse", 1.0).unwrap().unwrap();
+    let graph = &ElasticProblem::new(&mesh, ca(), 2).assembler.graph;
+    let reference = triaxfem::solver::ordering::nested_dissection(graph).unwrap();
+    std::thread::scope(|s| {
+        let workers: Vec<_> = (0..4)
+            .map(|_| {
+                s.spawn(|| {
+                    (0..6).map(|_| triaxfem::solver::ordering::nested_dissection(graph).unwrap()).collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        for w in workers {
+            for order in w.join().unwrap() {
+                assert!(order == reference, "a concurrent call gave a different ordering");
+            }
+        }
+    });
+}

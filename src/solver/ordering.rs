@@ -4,8 +4,19 @@
 //! METIS works on a graph 3× smaller than the matrix and the 3×3 blocks stay
 //! contiguous. METIS's `perm` array is the forward permutation (`perm[new] = old`);
 //! swapping `perm` and `iperm` is a silent 5× fill penalty (`../shared/solvers.md`).
+//!
+//! METIS is not re-entrant: its random generator (GKlib's Mersenne twister, seeded
+//! with 4321 at the start of every call) is a C global. Two simultaneous calls, from
+//! parallel tests or concurrent sweep cases, interleave one generator and get
+//! different orderings, hence differently rounded factors. Every call therefore
+//! holds [`METIS_LOCK`], which makes the ordering a pure function of the graph.
+
+use std::sync::Mutex;
 
 use super::assembly::NodeGraph;
+
+/// Serialises calls into METIS (see the module docs).
+static METIS_LOCK: Mutex<()> = Mutex::new(());
 
 /// Nested-dissection forward permutation of the DOFs (`3 per node`), or `None` if
 /// METIS failed (the caller falls back to minimum degree).
@@ -29,8 +40,12 @@ pub fn nested_dissection(graph: &NodeGraph) -> Option<Vec<usize>> {
     let mut nvtxs = n as metis_sys::idx_t;
     let mut perm = vec![0 as metis_sys::idx_t; n];
     let mut iperm = vec![0 as metis_sys::idx_t; n];
+    // A panic elsewhere while holding the lock leaves METIS's state intact (it is
+    // re-seeded on entry), so a poisoned lock is still usable.
+    let _guard = METIS_LOCK.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
     // SAFETY: the arrays have the sizes METIS_NodeND documents (xadj n+1, adjncy
-    // xadj[n], perm and iperm n); null vwgt/options select unit weights and defaults.
+    // xadj[n], perm and iperm n); null vwgt/options select unit weights and defaults;
+    // the lock guarantees no other thread is inside METIS.
     let status = unsafe {
         metis_sys::METIS_NodeND(
             &mut nvtxs,
