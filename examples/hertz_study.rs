@@ -23,7 +23,7 @@ fn main() {
             Simulation::new(&mesh, material, "0:0:1".parse().unwrap(), true, SolverSettings::default()).unwrap();
         let stop = StopCriteria { relative_density: None, dominant_strain: Some(0.02), force: None, max_steps: 100 };
         sim.settings.max_step = 0.0025;
-        sim.run(&stop, 0.0025, |rec, _| {
+        sim.run(&stop, 0.0025, |_, rec| {
             let u = rec.displacement[2];
             let hertz = 4.0 / 3.0 * estar * u.powf(1.5);
             println!("{name},{u},{},{hertz},{:+.4}", rec.force[2], (rec.force[2] - hertz) / hertz);

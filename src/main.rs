@@ -5,6 +5,8 @@ use std::time::Instant;
 
 use clap::{Parser, Subcommand};
 
+mod progress;
+
 use triaxfem::config::{LoadRatio, MaterialParams};
 use triaxfem::material::IsotropicElastic;
 use triaxfem::mesh::{Mesh, SHIPPED};
@@ -70,7 +72,11 @@ struct RunArgs {
     /// Element technology: mean-dilatation (locking-free, default) or standard.
     #[arg(long, value_enum, default_value = "mean-dilatation")]
     element: ElementArg,
-    /// No progress output.
+    /// ParaView fields in DIR/fields/ (VTU + fields.pvd): every=N (every N-th
+    /// step and the last), final, or off.
+    #[arg(long, default_value = "final")]
+    vtk: String,
+    /// No progress output (errors only).
     #[arg(long)]
     quiet: bool,
 }
@@ -144,6 +150,16 @@ enum Command {
         #[arg(long)]
         all_methods: bool,
     },
+    /// Plot one or several run directories (overlaid): force–strain, nominal
+    /// pressure–Φ, mean pressure and area–strain, density–strain, as SVG and PNG.
+    Plot {
+        /// Run directories (each with a history.csv).
+        #[arg(required = true)]
+        dirs: Vec<std::path::PathBuf>,
+        /// Output directory (default: DIR/plots for one run, ./plots for several).
+        #[arg(long)]
+        out: Option<std::path::PathBuf>,
+    },
     /// Run the material model along a strain path and write a CSV (strain, Cauchy
     /// stress components, von Mises stress, ε̄p, J): the calibration tool.
     Material {
@@ -191,6 +207,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Some(Command::Mesh { mesh }) => mesh_info(&mesh).map_err(|e| (EXIT_INPUT, e)),
         Some(Command::BenchLinear { all_methods }) => bench_linear(all_methods).map_err(|e| (1, e)),
+        Some(Command::Plot { dirs, out }) => plot(&dirs, out),
         Some(Command::Material { path, strain, steps, material, out }) => {
             material_path(path, strain, steps, &material, out.as_deref())
         }
@@ -246,6 +263,8 @@ fn build_config(a: &RunArgs, ratio: LoadRatio, out: Option<std::path::PathBuf>) 
             ElementArg::Standard => Element::Standard,
         },
         quiet: a.quiet,
+        vtk: a.vtk.parse()?,
+        plots: true,
     };
     config.validate().map_err(|e| e.to_string())?;
     Ok(config)
@@ -289,49 +308,28 @@ fn run_cases(mut configs: Vec<RunConfig>) -> Result<(), (u8, String)> {
 }
 
 fn run_case(config: RunConfig) -> Result<(), (u8, String)> {
-    let started = Instant::now();
     let quiet = config.quiet;
-    let mut first = true;
-    let banner = |config: &RunConfig| {
-        eprintln!(
-            "triaxfem: ratio {} ({}), material {}, mesh {}, until D = {}{} → {}",
-            config.ratio,
-            if config.unconfined { "unconfined" } else { "confined" },
-            config.material.name,
-            config.mesh,
-            config.until_density.map_or("-".to_string(), |d| d.to_string()),
-            config.max_strain.map_or(String::new(), |e| format!(" or strain {e}")),
-            config.out.display()
-        )
-    };
-    let result = execute(&config, |rec, counters| {
-        if !quiet && first {
-            banner(&config);
-            first = false;
-        }
-        if !quiet {
-            eprintln!(
-                "step {:4}  strain {:.4} {:.4} {:.4}  D {:.4}  F {:8.2} {:8.2} {:8.2} N  newton {:2}  cutbacks {}  {:.1} s",
-                rec.step,
-                rec.strain[0],
-                rec.strain[1],
-                rec.strain[2],
-                rec.relative_density,
-                rec.force[0],
-                rec.force[1],
-                rec.force[2],
-                rec.newton_iterations,
-                counters.cutbacks,
-                started.elapsed().as_secs_f64()
-            );
-        }
+    let banner = format!(
+        "triaxfem: ratio {} ({}), material {}, mesh {}, until D = {}{} → {}",
+        config.ratio,
+        if config.unconfined { "unconfined" } else { "confined" },
+        config.material.name,
+        config.mesh,
+        config.until_density.map_or("-".to_string(), |d| d.to_string()),
+        config.max_strain.map_or(String::new(), |e| format!(" or strain {e}")),
+        config.out.display()
+    );
+    let mut progress = progress::Progress::new(quiet, banner);
+    let result = execute(&config, |sim, rec, fraction| {
+        progress.step(sim, rec, fraction);
         !INTERRUPTED.load(std::sync::atomic::Ordering::SeqCst)
     });
+    progress.finish();
     match result {
         Err(e) => {
             let code = match e {
                 RunError::Input(_) | RunError::Mesh(_) | RunError::Output { .. } => EXIT_INPUT,
-                RunError::Solver(_) => 1,
+                RunError::Solver(_) | RunError::Plot(_) => 1,
             };
             Err((code, e.to_string()))
         }
@@ -348,6 +346,19 @@ fn run_case(config: RunConfig) -> Result<(), (u8, String)> {
             )),
         },
     }
+}
+
+fn plot(dirs: &[std::path::PathBuf], out: Option<std::path::PathBuf>) -> Result<(), (u8, String)> {
+    use triaxfem::output::plot::{plot_runs, RunData};
+    let runs = dirs
+        .iter()
+        .map(|d| RunData::load(d))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| (EXIT_INPUT, e.to_string()))?;
+    let out = out.unwrap_or_else(|| if dirs.len() == 1 { dirs[0].join("plots") } else { "plots".into() });
+    let files = plot_runs(&runs, &out).map_err(|e| (EXIT_INPUT, e.to_string()))?;
+    println!("wrote {} files to {}", files.len(), out.display());
+    Ok(())
 }
 
 fn material_path(

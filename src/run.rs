@@ -1,14 +1,18 @@
 //! One triaxial run from a validated configuration to a self-describing run
-//! directory: mesh → simulation → `history.csv` + `summary.json`.
+//! directory: mesh → simulation → `history.csv` (after every step), ParaView fields
+//! (`fields/`, as `--vtk` asks), plots (`plots/`) and, last, `summary.json`: a
+//! directory with a summary is a finished run (complete or not, as it says).
 
 use std::path::{Path, PathBuf};
 
 use crate::config::{InputError, LoadRatio, MaterialParams};
 use crate::mesh::{Mesh, MeshError};
+use crate::output::plot::{plot_runs, PlotError, RunData};
+use crate::output::vtk::{FieldSeries, VtkOutput};
 use crate::output::{history_csv, write_atomic};
 use crate::solver::finite::Element;
 use crate::solver::linear::LinearError;
-use crate::solver::stepper::{Counters, Outcome, Simulation, SolverSettings, StepRecord, StopCriteria};
+use crate::solver::stepper::{Outcome, Simulation, SolverSettings, StepRecord, StopCriteria};
 
 /// Everything a run needs, validated.
 #[derive(Debug, Clone, serde::Serialize)]
@@ -27,6 +31,10 @@ pub struct RunConfig {
     pub threads: usize,
     pub element: Element,
     pub quiet: bool,
+    /// ParaView fields: off, final state only, or every N steps.
+    pub vtk: VtkOutput,
+    /// Write the four figures into `plots/` at the end.
+    pub plots: bool,
 }
 
 impl RunConfig {
@@ -88,6 +96,8 @@ pub enum RunError {
     Output { path: PathBuf, source: std::io::Error },
     #[error("linear solver set-up failed: {0}")]
     Solver(#[from] LinearError),
+    #[error(transparent)]
+    Plot(#[from] PlotError),
 }
 
 /// What a run produced.
@@ -115,19 +125,36 @@ pub fn prepare_out(out: &Path) -> Result<(), RunError> {
     let probe = out.join(".triaxfem-write-test");
     std::fs::write(&probe, b"").map_err(output_error(out))?;
     std::fs::remove_file(&probe).map_err(output_error(out))?;
-    // A stale summary from an earlier run must not pass for this one's.
-    match std::fs::remove_file(out.join("summary.json")) {
-        Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(output_error(out)(e)),
-        _ => {}
+    // A stale summary from an earlier run must not pass for this one's, nor stale
+    // fields for its snapshots.
+    for stale in ["summary.json", "fields.pvd"] {
+        remove_if_present(&out.join(stale)).map_err(output_error(out))?;
+    }
+    if let Ok(entries) = std::fs::read_dir(out.join("fields")) {
+        for entry in entries.flatten() {
+            let name = entry.file_name();
+            let name = name.to_string_lossy();
+            if name.ends_with(".vtu") && (name.starts_with("volume_") || name.starts_with("surface_")) {
+                remove_if_present(&entry.path()).map_err(output_error(out))?;
+            }
+        }
     }
     Ok(())
 }
 
-/// Run one case. `on_step` is called after every converged step (progress) and may
-/// return `false` to stop.
+fn remove_if_present(path: &Path) -> std::io::Result<()> {
+    match std::fs::remove_file(path) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(e),
+        _ => Ok(()),
+    }
+}
+
+/// Run one case. `on_step` is called after every converged step with the
+/// simulation, the step's record and the fraction of the run done (by dominant
+/// strain towards the stop target), for progress; it may return `false` to stop.
 pub fn execute(
     config: &RunConfig,
-    mut on_step: impl FnMut(&StepRecord, &Counters) -> bool,
+    mut on_step: impl FnMut(&Simulation, &StepRecord, f64) -> bool,
 ) -> Result<RunResult, RunError> {
     config.validate()?;
     prepare_out(&config.out)?;
@@ -141,28 +168,48 @@ pub fn execute(
         max_steps: 100 * config.steps,
     };
     let (target, _) = sim.target_strain(&stop);
-    let history_path = config.out.join("history.csv");
-    let mut write_err: Option<std::io::Error> = None;
-    let outcome = {
-        // The callback cannot borrow `sim.history` while `run` holds `sim`, so it
-        // keeps its own copy of the converged records to write after every step.
-        let mut so_far = Vec::new();
-        sim.run(&stop, target / config.steps as f64, |rec, counters| {
-            so_far.push(*rec);
-            if let Err(e) = write_atomic(&history_path, history_csv(&so_far).as_bytes()) {
-                write_err = Some(e);
-                return false;
-            }
-            on_step(rec, counters)
-        })
+    let out = &config.out;
+    let history_path = out.join("history.csv");
+    let mut fields = match config.vtk {
+        VtkOutput::Off => None,
+        _ => Some(FieldSeries::new(out).map_err(output_error(out))?),
     };
+    let mut write_err: Option<std::io::Error> = None;
+    let outcome = sim.run(&stop, target / config.steps as f64, |sim, rec| {
+        let written = write_atomic(&history_path, history_csv(&sim.history).as_bytes()).and_then(|_| {
+            match (&mut fields, config.vtk) {
+                (Some(series), VtkOutput::Every(n)) if rec.step % n == 0 => series.write(sim, rec.step),
+                _ => Ok(()),
+            }
+        });
+        if let Err(e) = written {
+            write_err = Some(e);
+            return false;
+        }
+        on_step(sim, rec, (sim.u_dom / sim.radius() / target).min(1.0))
+    });
     if let Some(e) = write_err {
-        return Err(output_error(&config.out)(e));
+        return Err(output_error(out)(e));
     }
-    write_atomic(&history_path, history_csv(&sim.history).as_bytes()).map_err(output_error(&config.out))?;
+    write_atomic(&history_path, history_csv(&sim.history).as_bytes()).map_err(output_error(out))?;
+    if let (Some(series), Some(last)) = (&mut fields, sim.history.last()) {
+        if series.last_step != Some(last.step) {
+            series.write(&sim, last.step).map_err(output_error(out))?;
+        }
+    }
+    if config.plots && !sim.history.is_empty() {
+        let run = RunData {
+            label: out.file_name().map_or_else(|| "run".into(), |n| n.to_string_lossy().into_owned()),
+            history: sim.history.clone(),
+            fractions: config.ratio.fractions(),
+            radius: Some(config.material.radius),
+            sigma_y0: Some(config.material.sigma_y0),
+        };
+        plot_runs(&[run], &out.join("plots"))?;
+    }
     let summary = summary_json(config, &mesh, &sim, &outcome);
-    write_atomic(&config.out.join("summary.json"), summary.as_bytes()).map_err(output_error(&config.out))?;
-    Ok(RunResult { outcome, history: sim.history.clone(), out: config.out.clone() })
+    write_atomic(&out.join("summary.json"), summary.as_bytes()).map_err(output_error(out))?;
+    Ok(RunResult { outcome, history: sim.history.clone(), out: out.clone() })
 }
 
 fn summary_json(config: &RunConfig, mesh: &Mesh, sim: &Simulation, outcome: &Outcome) -> String {
@@ -185,6 +232,7 @@ fn summary_json(config: &RunConfig, mesh: &Mesh, sim: &Simulation, outcome: &Out
             "steps": config.steps,
             "threads": config.threads,
             "element": config.element,
+            "vtk": config.vtk,
         },
         "mesh": {
             "source": mesh.source.display().to_string(),

@@ -84,6 +84,65 @@ fn bad_numeric_options_are_rejected() {
     rejects(&["--ratio", "5:5:2", "--max-strain", "1.5"], "invalid option --max-strain 1.5: must be in (0, 1)", false);
     rejects(&["--ratio", "5:5:2", "--max-force", "-3"], "invalid option --max-force -3: must be > 0 N", false);
     rejects(&["--ratio", "5:5:2", "--steps", "0"], "invalid option --steps 0: must be in 1..=100000", false);
+    for bad in ["every=0", "every=x", "sometimes", ""] {
+        rejects(
+            &["--ratio", "5:5:2", "--vtk", bad],
+            &format!("invalid option --vtk '{bad}': expected every=N (N ≥ 1), final or off"),
+            false,
+        );
+    }
+}
+
+/// Requirement (issue 5): `triaxfem plot` of a directory without a readable
+/// history fails with one line naming the file, exit code 2.
+#[test]
+fn plot_of_a_directory_without_history_is_rejected() {
+    let dir = temp_dir("plot");
+    let d = dir.display().to_string();
+    let (code, _, stderr) = triaxfem(&["plot", &d]);
+    assert_eq!(code, 2, "{stderr}");
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    assert!(stderr.starts_with(&format!("error: {d}/history.csv: cannot read:")), "{stderr}");
+    std::fs::write(dir.join("history.csv"), "step,foo\n1,2\n").unwrap();
+    let (code, _, stderr) = triaxfem(&["plot", &d]);
+    assert_eq!(code, 2);
+    assert_eq!(
+        stderr.trim(),
+        format!(
+            "error: {d}/history.csv: missing column 'displacement_x_mm' in the header (not a triaxfem history.csv?)"
+        )
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Requirement (issue 5): with standard error piped (not a terminal) a run prints
+/// a banner, then exactly one plain line per converged step, then one closing line;
+/// with `--quiet` it prints nothing (errors only).
+#[test]
+fn piped_progress_is_one_line_per_step() {
+    let dir = temp_dir("progress");
+    let out = dir.join("r").display().to_string();
+    let (code, _, stderr) =
+        triaxfem(&["--ratio", "5:5:2", "--mesh", "coarse", "--max-strain", "0.01", "--vtk", "off", "--out", &out]);
+    assert_eq!(code, 0, "{stderr}");
+    let rows = std::fs::read_to_string(Path::new(&out).join("history.csv")).unwrap().lines().count() - 1;
+    let lines: Vec<&str> = stderr.lines().collect();
+    assert!(lines[0].starts_with("triaxfem: ratio 5:5:2 (confined), material ca, mesh coarse"), "{stderr}");
+    assert!(lines.last().unwrap().starts_with("done: dominant strain reached 0.01; results in "), "{stderr}");
+    let steps: Vec<&&str> = lines.iter().filter(|l| l.starts_with("step ")).collect();
+    assert_eq!(steps.len(), rows, "{stderr}");
+    for (k, line) in steps.iter().enumerate() {
+        assert!(line.starts_with(&format!("step {:4}  strain ", k + 1)), "{line}");
+        assert!(!line.contains('\r') && !line.contains('\u{1b}'), "no terminal control codes: {line:?}");
+    }
+    assert!(
+        lines.iter().all(|l| l.starts_with("step ")
+            || l.starts_with("warning: ")
+            || l == &lines[0]
+            || l == lines.last().unwrap()),
+        "{stderr}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]

@@ -128,7 +128,8 @@ impl ContactSurface {
         self.weights.iter().sum()
     }
 
-    fn face(&self, f: usize) -> &[usize] {
+    /// Node ids of curved face `f` (the curved faces in mesh face order).
+    pub fn face(&self, f: usize) -> &[usize] {
         &self.faces[f * self.nodes_per_face..(f + 1) * self.nodes_per_face]
     }
 

@@ -166,6 +166,8 @@ pub struct Simulation<'m> {
     pub history: Vec<StepRecord>,
     pub timing: Timing,
     pub counters: Counters,
+    /// Why the last cutback happened (for warnings).
+    pub last_failure: Option<String>,
     k: Vec<f64>,
     r: Vec<f64>,
     prev_u: Option<Vec<f64>>,
@@ -225,6 +227,7 @@ impl<'m> Simulation<'m> {
             history: Vec::new(),
             timing,
             counters: Counters::default(),
+            last_failure: None,
             k: vec![0.0; nnz],
             r: vec![0.0; n],
             prev_u: None,
@@ -441,13 +444,14 @@ impl<'m> Simulation<'m> {
     }
 
     /// Run until a stop criterion, with `initial_step` the first dominant-strain
-    /// increment. `on_step` sees each converged record (progress, checkpoints) and
-    /// may stop the run by returning `false`.
+    /// increment. `on_step` sees the simulation at each converged step with that
+    /// step's record (progress, fields, checkpoints) and may stop the run by
+    /// returning `false`.
     pub fn run(
         &mut self,
         stop: &StopCriteria,
         initial_step: f64,
-        mut on_step: impl FnMut(&StepRecord, &Counters) -> bool,
+        mut on_step: impl FnMut(&Simulation, &StepRecord) -> bool,
     ) -> Outcome {
         let t0 = Instant::now();
         let r = self.radius();
@@ -492,7 +496,7 @@ impl<'m> Simulation<'m> {
                     if iterations <= 4 {
                         step = (step * 1.5).min(self.settings.max_step);
                     }
-                    if !on_step(&rec, &self.counters) {
+                    if !on_step(self, &rec) {
                         break Outcome::Incomplete { reason: "interrupted".to_string() };
                     }
                     if let Some(fmax) = stop.force {
@@ -503,6 +507,7 @@ impl<'m> Simulation<'m> {
                 }
                 Err(failure) => {
                     self.counters.cutbacks += 1;
+                    self.last_failure = Some(failure.to_string());
                     self.multipliers = committed_multipliers;
                     for p in &mut self.points {
                         p.trial = p.committed;
@@ -569,6 +574,48 @@ impl<'m> Simulation<'m> {
             out[d % 3] += v;
         }
         out
+    }
+
+    /// Cell averages at the current state, weighted by the reference volume of the
+    /// quadrature points: `[von Mises σ_eq (MPa), pressure p = −tr σ / 3 (MPa,
+    /// positive in compression), equivalent plastic strain ε̄p]` (Cauchy stress).
+    pub fn cell_fields(&self) -> Vec<[f64; 3]> {
+        let nq = self.geometry.n_quad();
+        (0..self.mesh.n_cells())
+            .map(|c| {
+                let mut sum = [0.0; 3];
+                let mut volume = 0.0;
+                for q in 0..nq {
+                    let w = self.geometry.dv(c, q);
+                    let p = &self.points[c * nq + q];
+                    let sigma = p.output.cauchy;
+                    sum[0] += w * crate::material::j2::von_mises(&sigma);
+                    sum[1] -= w * sigma.trace() / 3.0;
+                    sum[2] += w * p.trial.eqps;
+                    volume += w;
+                }
+                sum.map(|v| v / volume)
+            })
+            .collect()
+    }
+
+    /// Contact pressure of each punch on each curved face (MPa), the mean over the
+    /// face's contact points, in the order of [`ContactSurface::face`].
+    pub fn face_pressures(&self) -> Vec<[f64; 3]> {
+        let punches = self.punches(self.u_dom);
+        let pr = self.contact.pressures(&self.mesh.coords, &self.u, &self.load(&punches));
+        let per_face = pr.len() / self.contact.n_faces().max(1);
+        pr.chunks(per_face.max(1))
+            .map(|c| {
+                let mut m = [0.0; 3];
+                for p in c {
+                    for i in 0..3 {
+                        m[i] += p[i] / c.len() as f64;
+                    }
+                }
+                m
+            })
+            .collect()
     }
 
     /// Every contact point of punch z: (distance from the z axis, gap, pressure).
