@@ -60,7 +60,8 @@ impl LoadRatio {
     }
 }
 
-fn fmt_num(v: f64) -> String {
+/// A number as short as it reads: `5`, `2.5`.
+pub fn fmt_num(v: f64) -> String {
     if v.fract() == 0.0 && v.abs() < 1e15 {
         format!("{}", v as i64)
     } else {

@@ -18,3 +18,4 @@ pub mod mesh;
 pub mod output;
 pub mod run;
 pub mod solver;
+pub mod sweep;

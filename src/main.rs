@@ -122,6 +122,81 @@ impl MaterialArgs {
     }
 }
 
+#[derive(clap::Args, Debug)]
+struct SweepArgs {
+    /// `merge`: write sweep.csv and the plots from the case directories only.
+    #[arg(value_enum)]
+    action: Option<SweepAction>,
+    /// Loading ratio a:b:c, repeatable; `paper3` adds the nine Paper III ratios
+    /// (default: paper3).
+    #[arg(long = "ratio", allow_hyphen_values = true)]
+    ratios: Vec<String>,
+    /// Material preset or TOML material file (*.toml), repeatable (default: ca).
+    #[arg(long = "material")]
+    materials: Vec<String>,
+    /// Mesh name or path, repeatable (default: medium).
+    #[arg(long = "mesh")]
+    meshes: Vec<String>,
+    /// Parameter values KEY=v1,v2,... or KEY=lo..hi:count, repeatable; KEY is one
+    /// of young, nu, sigma_y0, k, n, radius.
+    #[arg(long = "set", allow_hyphen_values = true)]
+    set: Vec<String>,
+    /// TOML study file (keys ratios, materials, meshes, [set], until_density,
+    /// max_strain, max_force, steps, unconfined, vtk); command-line lists replace
+    /// the file's, options override it.
+    #[arg(long)]
+    study: Option<std::path::PathBuf>,
+    /// Stop each case at this relative density (default 0.95).
+    #[arg(long)]
+    until_density: Option<f64>,
+    /// Stop each case at this dominant strain.
+    #[arg(long)]
+    max_strain: Option<f64>,
+    /// Stop each case when a punch force reaches this value (N).
+    #[arg(long)]
+    max_force: Option<f64>,
+    /// Load steps aimed for per case (default 40).
+    #[arg(long)]
+    steps: Option<usize>,
+    /// Remove the punches whose ratio entry is zero.
+    #[arg(long)]
+    unconfined: bool,
+    /// ParaView fields per case: every=N, final (default) or off.
+    #[arg(long)]
+    vtk: Option<String>,
+    /// Study directory (default results/sweep).
+    #[arg(long, default_value = "results/sweep")]
+    out: std::path::PathBuf,
+    /// Cases run at once (default: cores).
+    #[arg(long)]
+    jobs: Option<usize>,
+    /// Assembly threads per case (default: cores / jobs).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Run only shard i of n (1 ≤ i ≤ n): the cases k with k mod n = i − 1.
+    #[arg(long)]
+    shard: Option<String>,
+    /// Write a job script instead of running: `slurm` (a job array, one task per shard).
+    #[arg(long, value_enum)]
+    emit: Option<EmitArg>,
+    /// Shards of the emitted job array (default: one per case, at most 1000).
+    #[arg(long)]
+    shards: Option<usize>,
+    /// Only errors.
+    #[arg(long)]
+    quiet: bool,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+enum SweepAction {
+    Merge,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+enum EmitArg {
+    Slurm,
+}
+
 #[derive(clap::ValueEnum, Clone, Copy, Debug)]
 enum PathArg {
     Uniaxial,
@@ -160,6 +235,12 @@ enum Command {
         #[arg(long)]
         out: Option<std::path::PathBuf>,
     },
+    /// A study: every combination of the given ratios, materials, meshes and
+    /// parameter values, each case a run directory under --out, run in parallel,
+    /// resumable (complete cases are skipped), with sweep.csv and overlay plots.
+    /// `sweep merge ...` (same study arguments) only assembles sweep.csv and the
+    /// plots from the case directories, e.g. after sharded cluster runs.
+    Sweep(SweepArgs),
     /// Run the material model along a strain path and write a CSV (strain, Cauchy
     /// stress components, von Mises stress, ε̄p, J): the calibration tool.
     Material {
@@ -208,6 +289,7 @@ fn main() -> ExitCode {
         Some(Command::Mesh { mesh }) => mesh_info(&mesh).map_err(|e| (EXIT_INPUT, e)),
         Some(Command::BenchLinear { all_methods }) => bench_linear(all_methods).map_err(|e| (1, e)),
         Some(Command::Plot { dirs, out }) => plot(&dirs, out),
+        Some(Command::Sweep(args)) => sweep(&args),
         Some(Command::Material { path, strain, steps, material, out }) => {
             material_path(path, strain, steps, &material, out.as_deref())
         }
@@ -345,6 +427,158 @@ fn run_case(config: RunConfig) -> Result<(), (u8, String)> {
                 format!("run incomplete: {reason}; partial history in {}", r.out.join("history.csv").display()),
             )),
         },
+    }
+}
+
+fn cores() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
+/// The study of the command line (and study file), checked.
+fn study(a: &SweepArgs) -> Result<triaxfem::sweep::Study, String> {
+    use triaxfem::sweep::{Study, StudyDefinition};
+    let mut set = Vec::new();
+    for entry in &a.set {
+        let (key, values) = entry
+            .split_once('=')
+            .ok_or_else(|| format!("invalid study entry 'set {entry}': expected KEY=v1,v2,... or KEY=lo..hi:count"))?;
+        set.push((key.trim().to_string(), values.to_string()));
+    }
+    let cli = StudyDefinition {
+        ratios: a.ratios.clone(),
+        materials: a.materials.clone(),
+        meshes: a.meshes.clone(),
+        set,
+        until_density: a.until_density,
+        max_strain: a.max_strain,
+        max_force: a.max_force,
+        steps: a.steps,
+        unconfined: a.unconfined,
+        vtk: a.vtk.clone(),
+    };
+    let def = match &a.study {
+        Some(path) => cli.over(StudyDefinition::from_toml(path).map_err(|e| e.to_string())?),
+        None => cli,
+    };
+    Study::new(&def, &a.out).map_err(|e| e.to_string())
+}
+
+/// The study's command line for a job script: this invocation without the
+/// options that select what to do (`--emit`, `--shards`, `--shard`, `--jobs`,
+/// `--threads`), with the binary's absolute path.
+fn study_command() -> String {
+    let skip_with_value = ["--emit", "--shards", "--shard", "--jobs", "--threads"];
+    let mut words = vec![std::env::current_exe().map_or("triaxfem".into(), |p| p.display().to_string())];
+    let mut args = std::env::args().skip(1).peekable();
+    while let Some(arg) = args.next() {
+        if skip_with_value.contains(&arg.as_str()) {
+            args.next();
+            continue;
+        }
+        if skip_with_value.iter().any(|o| arg.starts_with(&format!("{o}="))) {
+            continue;
+        }
+        words.push(arg);
+    }
+    words.iter().map(|w| triaxfem::sweep::shell_quote(w)).collect::<Vec<_>>().join(" ")
+}
+
+fn sweep(a: &SweepArgs) -> Result<(), (u8, String)> {
+    use triaxfem::sweep::{parse_shard, run_cases, write_results, Event};
+    let study = study(a).map_err(|e| (EXIT_INPUT, e))?;
+    let shard = a.shard.as_deref().map(parse_shard).transpose().map_err(|e| (EXIT_INPUT, e.to_string()))?;
+    let out_error = |e: std::io::Error| (EXIT_INPUT, format!("output directory {}: {e}", a.out.display()));
+    let n = study.cases.len();
+    if let Some(EmitArg::Slurm) = a.emit {
+        let shards = a.shards.unwrap_or(n.min(1000)).clamp(1, n.max(1));
+        std::fs::create_dir_all(&a.out).map_err(out_error)?;
+        let script = a.out.join("sweep.slurm");
+        let threads = a.threads.unwrap_or(2).max(1);
+        let text = triaxfem::sweep::slurm_script(&study_command(), &a.out, shards, threads);
+        triaxfem::output::write_atomic(&script, text.as_bytes()).map_err(out_error)?;
+        println!("wrote {} ({n} cases in {shards} array tasks)", script.display());
+        return Ok(());
+    }
+    let report = |what: &str| {
+        if !a.quiet {
+            eprintln!("{what}");
+        }
+    };
+    let all_complete = |study: &triaxfem::sweep::Study, indices: &[usize]| {
+        indices.iter().all(|&k| triaxfem::sweep::is_complete(&study.cases[k]))
+    };
+    if let Some(SweepAction::Merge) = a.action {
+        write_results(&study).map_err(|e| (EXIT_INPUT, e.to_string()))?;
+        let done = (0..n).filter(|&k| triaxfem::sweep::is_complete(&study.cases[k])).count();
+        report(&format!("merged {n} cases ({done} complete) into {}", study.out.join("sweep.csv").display()));
+        return if done == n {
+            Ok(())
+        } else {
+            Err((EXIT_INCOMPLETE, format!("{} of {n} cases are not complete", n - done)))
+        };
+    }
+    install_interrupt_handler();
+    let indices = study.shard(shard);
+    let jobs = a.jobs.unwrap_or_else(cores).max(1);
+    let threads = a.threads.unwrap_or((cores() / jobs).max(1)).max(1);
+    std::fs::create_dir_all(&a.out).map_err(out_error)?;
+    let scope = match shard {
+        Some((i, s)) => format!("shard {i}/{s}: {} of {n} cases", indices.len()),
+        None => format!("{n} cases"),
+    };
+    report(&format!("triaxfem sweep: {scope}, {jobs} at a time, {threads} thread(s) each → {}", a.out.display()));
+    let started = Instant::now();
+    let finished = std::sync::atomic::AtomicUsize::new(0);
+    let total = indices.len();
+    let tally = run_cases(
+        &study,
+        &indices,
+        jobs,
+        threads,
+        &|| INTERRUPTED.load(std::sync::atomic::Ordering::SeqCst),
+        &|event| match event {
+            Event::Skipped { case } => {
+                let k = finished.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
+                report(&format!("[{k}/{total}] {}: already complete, skipped", case.name));
+            }
+            Event::Started { case } => report(&format!("        {}: started", case.name)),
+            Event::Finished { case, outcome, seconds } => {
+                let k = finished.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
+                let how = match outcome {
+                    Ok(Outcome::Completed { reason }) => format!("complete ({reason})"),
+                    Ok(Outcome::Incomplete { reason }) => format!("INCOMPLETE: {reason}"),
+                    Err(e) => format!("FAILED: {e}"),
+                };
+                report(&format!(
+                    "[{k}/{total}] {}: {how} in {seconds:.1} s (study {:.0} s)",
+                    case.name,
+                    started.elapsed().as_secs_f64()
+                ));
+            }
+        },
+    );
+    if tally.skipped == total {
+        report(&format!("nothing to run: all {total} cases are already complete"));
+    }
+    if shard.is_none() {
+        write_results(&study).map_err(|e| (1, e.to_string()))?;
+        report(&format!("wrote {} and plots/", study.out.join("sweep.csv").display()));
+    } else {
+        report("shard done; after all shards, `triaxfem sweep merge` with the same study arguments writes sweep.csv");
+    }
+    if all_complete(&study, &indices) {
+        Ok(())
+    } else {
+        Err((
+            EXIT_INCOMPLETE,
+            format!(
+                "{} of {total} cases did not complete ({} incomplete, {} failed{}); rerun the same command to resume",
+                total - tally.skipped - tally.completed,
+                tally.incomplete,
+                tally.failed,
+                if INTERRUPTED.load(std::sync::atomic::Ordering::SeqCst) { ", interrupted" } else { "" }
+            ),
+        ))
     }
 }
 

@@ -212,6 +212,24 @@ pub fn execute(
     Ok(RunResult { outcome, history: sim.history.clone(), out: out.clone() })
 }
 
+/// The resolved inputs of a run, as `summary.json` records them.
+pub fn inputs_json(config: &RunConfig) -> serde_json::Value {
+    serde_json::json!({
+        "ratio": config.ratio.to_string(),
+        "ratio_fractions": config.ratio.fractions(),
+        "material": config.material,
+        "mesh": config.mesh,
+        "unconfined": config.unconfined,
+        "until_density": config.until_density,
+        "max_strain": config.max_strain,
+        "max_force_N": config.max_force,
+        "steps": config.steps,
+        "threads": config.threads,
+        "element": config.element,
+        "vtk": config.vtk,
+    })
+}
+
 fn summary_json(config: &RunConfig, mesh: &Mesh, sim: &Simulation, outcome: &Outcome) -> String {
     let (completed, reason) = match outcome {
         Outcome::Completed { reason } => (true, reason.clone()),
@@ -221,19 +239,7 @@ fn summary_json(config: &RunConfig, mesh: &Mesh, sim: &Simulation, outcome: &Out
         "triaxfem_version": env!("CARGO_PKG_VERSION"),
         "completed": completed,
         "stop_reason": reason,
-        "inputs": {
-            "ratio": config.ratio.to_string(),
-            "ratio_fractions": config.ratio.fractions(),
-            "material": config.material,
-            "unconfined": config.unconfined,
-            "until_density": config.until_density,
-            "max_strain": config.max_strain,
-            "max_force_N": config.max_force,
-            "steps": config.steps,
-            "threads": config.threads,
-            "element": config.element,
-            "vtk": config.vtk,
-        },
+        "inputs": inputs_json(config),
         "mesh": {
             "source": mesh.source.display().to_string(),
             "kind": mesh.kind.name(),

@@ -2,29 +2,16 @@
 //! code 2, nothing is left that looks like a finished result; a good run writes a
 //! self-describing run directory.
 
-use std::path::{Path, PathBuf};
+mod common;
+use common::{temp_dir, triaxfem};
+
+use std::path::Path;
 use std::process::Command;
-
-fn triaxfem(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_triaxfem")).args(args).output().expect("runs");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into(),
-        String::from_utf8_lossy(&out.stderr).into(),
-    )
-}
-
-fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("triaxfem-cli-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
 
 /// Run with bad input and check: exit code 2, exactly one stderr line equal to
 /// `error: {expected}` (or starting with it when `prefix`), and no summary.json.
 fn rejects(args: &[&str], expected: &str, prefix: bool) {
-    let out = temp_dir("bad");
+    let out = temp_dir("cli-bad");
     let out_s = out.join("run").display().to_string();
     let mut full: Vec<&str> = args.to_vec();
     full.extend(["--out", &out_s, "--mesh", "coarse"]);
@@ -97,7 +84,7 @@ fn bad_numeric_options_are_rejected() {
 /// history fails with one line naming the file, exit code 2.
 #[test]
 fn plot_of_a_directory_without_history_is_rejected() {
-    let dir = temp_dir("plot");
+    let dir = temp_dir("cli-plot");
     let d = dir.display().to_string();
     let (code, _, stderr) = triaxfem(&["plot", &d]);
     assert_eq!(code, 2, "{stderr}");
@@ -120,7 +107,7 @@ fn plot_of_a_directory_without_history_is_rejected() {
 /// with `--quiet` it prints nothing (errors only).
 #[test]
 fn piped_progress_is_one_line_per_step() {
-    let dir = temp_dir("progress");
+    let dir = temp_dir("cli-progress");
     let out = dir.join("r").display().to_string();
     let (code, _, stderr) =
         triaxfem(&["--ratio", "5:5:2", "--mesh", "coarse", "--max-strain", "0.01", "--vtk", "off", "--out", &out]);
@@ -147,7 +134,7 @@ fn piped_progress_is_one_line_per_step() {
 
 #[test]
 fn broken_or_foreign_meshes_are_rejected_naming_the_file() {
-    let dir = temp_dir("mesh");
+    let dir = temp_dir("cli-mesh");
     let garbage = dir.join("garbage.msh");
     std::fs::write(&garbage, b"solid cube\nfacet normal 0 0 1\n").unwrap();
     let g = garbage.display().to_string();
@@ -167,7 +154,7 @@ fn broken_or_foreign_meshes_are_rejected_naming_the_file() {
 
 #[test]
 fn unwritable_output_directory_is_rejected_before_any_work() {
-    let dir = temp_dir("out");
+    let dir = temp_dir("cli-out");
     let file = dir.join("a-file");
     std::fs::write(&file, b"").unwrap();
     let out = file.join("run").display().to_string();
@@ -190,7 +177,7 @@ fn no_arguments_says_what_to_do() {
 /// completion, stop reason, counters and timing.
 #[test]
 fn a_short_run_writes_a_self_describing_directory() {
-    let dir = temp_dir("run");
+    let dir = temp_dir("cli-run");
     let out = dir.join("r").display().to_string();
     let (code, _, stderr) =
         triaxfem(&["--ratio", "5:5:5", "--mesh", "coarse", "--max-strain", "0.01", "--out", &out, "--quiet"]);
@@ -219,7 +206,7 @@ fn a_short_run_writes_a_self_describing_directory() {
 /// `stop_reason: "interrupted"`, with exit code 3.
 #[test]
 fn interrupt_keeps_the_history_and_marks_the_run_incomplete() {
-    let dir = temp_dir("interrupt");
+    let dir = temp_dir("cli-interrupt");
     let out = dir.join("r");
     let child = Command::new(env!("CARGO_BIN_EXE_triaxfem"))
         .args(["--ratio", "5:5:5", "--mesh", "coarse", "--quiet", "--threads", "1", "--out"])

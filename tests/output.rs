@@ -2,8 +2,11 @@
 //! and PNG, ParaView fields that read back with the mesh's sizes and the solver's
 //! values, and clear errors when a run directory cannot be plotted.
 
+mod common;
+use common::temp_dir;
+
 use std::collections::HashMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use triaxfem::config::{LoadRatio, MaterialParams};
 use triaxfem::mesh::Mesh;
@@ -13,13 +16,6 @@ use triaxfem::output::{history_csv, read_history};
 use triaxfem::run::{execute, RunConfig};
 use triaxfem::solver::finite::Element;
 use triaxfem::solver::stepper::{Outcome, Simulation, SolverSettings, StopCriteria};
-
-fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("triaxfem-output-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
 
 fn small_run(out: &Path, vtk: VtkOutput) -> RunConfig {
     RunConfig {
@@ -63,7 +59,7 @@ fn check_svg(path: &Path) {
 /// Requirement (issue 5): every run leaves the four plots as SVG and PNG.
 #[test]
 fn a_run_leaves_the_four_plots_as_valid_svg_and_png() {
-    let out = temp_dir("plots");
+    let out = temp_dir("output-plots");
     let result = execute(&small_run(&out, VtkOutput::Off), |_, _, _| true).unwrap();
     assert!(matches!(result.outcome, Outcome::Completed { .. }));
     for name in FIGURES {
@@ -83,7 +79,7 @@ fn a_run_leaves_the_four_plots_as_valid_svg_and_png() {
 /// history fails with an error naming the file (and the line and column).
 #[test]
 fn plotting_a_missing_or_malformed_history_fails_clearly() {
-    let dir = temp_dir("bad-history");
+    let dir = temp_dir("output-bad-history");
     let err = RunData::load(&dir).unwrap_err().to_string();
     assert!(err.contains("history.csv: cannot read"), "{err}");
 
@@ -117,7 +113,7 @@ fn plotting_a_missing_or_malformed_history_fails_clearly() {
 /// Requirement: `history.csv` reads back exactly (full-precision values).
 #[test]
 fn history_reads_back_exactly() {
-    let out = temp_dir("history");
+    let out = temp_dir("output-history");
     let result = execute(&small_run(&out, VtkOutput::Off), |_, _, _| true).unwrap();
     let back = read_history(&out.join("history.csv")).unwrap();
     assert_eq!(history_csv(&back), history_csv(&result.history));
@@ -172,7 +168,7 @@ fn vtu_fields_read_back_with_the_mesh_sizes_and_the_solver_values() {
     let mut sim = Simulation::new(&mesh, material, ratio, false, SolverSettings::default()).unwrap();
     let stop = StopCriteria { relative_density: None, dominant_strain: Some(0.02), force: None, max_steps: 100 };
     assert!(matches!(sim.run(&stop, 0.005, |_, _| true), Outcome::Completed { .. }));
-    let dir = temp_dir("vtu");
+    let dir = temp_dir("output-vtu");
     std::fs::write(dir.join("volume.vtu"), volume_vtu(&sim)).unwrap();
     std::fs::write(dir.join("surface.vtu"), surface_vtu(&sim)).unwrap();
 
@@ -224,7 +220,7 @@ fn vtu_fields_read_back_with_the_mesh_sizes_and_the_solver_values() {
 /// and `fields.pvd` lists exactly the files present.
 #[test]
 fn vtk_series_lists_every_nth_step_and_the_last() {
-    let out = temp_dir("pvd");
+    let out = temp_dir("output-pvd");
     let result = execute(&small_run(&out, VtkOutput::Every(2)), |_, _, _| true).unwrap();
     let steps = result.history.len();
     assert!(steps >= 3, "{steps} steps");

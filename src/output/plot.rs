@@ -203,16 +203,17 @@ fn text<E: std::fmt::Display>(e: E) -> String {
 type Chart<'a, DB> =
     ChartContext<'a, DB, Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>>;
 
-/// One curve: points, colour, dashed or solid, legend label.
+/// One curve: points, colour, dashed or solid, legend label (none: no entry).
 struct Curve {
     points: Vec<(f64, f64)>,
     colour: RGBColor,
     dashed: bool,
-    label: String,
+    label: Option<String>,
 }
 
 /// The curves of one quantity `y(record, axis)` against `x(record, axis)` for every
-/// loaded punch of every run.
+/// loaded punch of every run. One run: a legend entry per punch; several: one per
+/// run (its colour), dominant solid and secondary dashed as for one run.
 fn punch_curves(
     runs: &[RunData],
     x: impl Fn(&RunData, &StepRecord, usize) -> f64,
@@ -220,6 +221,7 @@ fn punch_curves(
 ) -> Vec<Curve> {
     let mut curves = Vec::new();
     for (k, run) in runs.iter().enumerate() {
+        let mut labelled = false;
         for axis in 0..3 {
             if !run.loaded(axis) {
                 continue;
@@ -227,9 +229,12 @@ fn punch_curves(
             let dominant = run.dominant(axis);
             let role = if dominant { "dominant" } else { "secondary" };
             let label = if runs.len() == 1 {
-                format!("punch {} ({role})", AXIS_NAMES[axis])
+                Some(format!("punch {} ({role})", AXIS_NAMES[axis]))
+            } else if !labelled {
+                labelled = true;
+                Some(run.label.clone())
             } else {
-                format!("{} {} ({role})", run.label, AXIS_NAMES[axis])
+                None
             };
             let mut points = vec![(0.0, 0.0)];
             points.extend(run.history.iter().map(|r| (x(run, r, axis), y(r, axis))));
@@ -251,17 +256,19 @@ fn draw_curves<'a, DB: DrawingBackend + 'a>(chart: &mut Chart<'a, DB>, curves: &
         let style = c.colour.stroke_width(2);
         let colour = c.colour;
         if c.dashed {
-            chart
-                .draw_series(DashedLineSeries::new(c.points.clone(), 10, 6, style))
-                .map_err(text)?
-                .label(&c.label)
-                .legend(move |(x, y)| DashedPathElement::new(vec![(x, y), (x + 24, y)], 6, 4, colour.stroke_width(2)));
+            let series = chart.draw_series(DashedLineSeries::new(c.points.clone(), 10, 6, style)).map_err(text)?;
+            if let Some(label) = &c.label {
+                series.label(label).legend(move |(x, y)| {
+                    DashedPathElement::new(vec![(x, y), (x + 24, y)], 6, 4, colour.stroke_width(2))
+                });
+            }
         } else {
-            chart
-                .draw_series(LineSeries::new(c.points.clone(), style))
-                .map_err(text)?
-                .label(&c.label)
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], colour.stroke_width(2)));
+            let series = chart.draw_series(LineSeries::new(c.points.clone(), style)).map_err(text)?;
+            if let Some(label) = &c.label {
+                series
+                    .label(label)
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], colour.stroke_width(2)));
+            }
         }
     }
     Ok(())
@@ -336,7 +343,11 @@ fn draw<DB: DrawingBackend>(figure: usize, root: &DrawingArea<DB, Shift>, runs: 
         1 => panel(
             root,
             Panel {
-                caption: "Nominal contact pressure against volumetric constraint",
+                caption: if runs.len() == 1 {
+                    "Nominal contact pressure against volumetric constraint"
+                } else {
+                    "Nominal pressure against Φ (solid: dominant, dashed: secondary)"
+                },
                 x_desc: "volumetric constraint Φ (–)",
                 y_desc: "nominal pressure F/A_nom (MPa)",
                 legend: SeriesLabelPosition::UpperLeft,
@@ -380,7 +391,7 @@ fn draw<DB: DrawingBackend>(figure: usize, root: &DrawingArea<DB, Shift>, runs: 
                         points,
                         colour: RUN_COLOURS[k % RUN_COLOURS.len()],
                         dashed: false,
-                        label: run.label.clone(),
+                        label: Some(run.label.clone()),
                     }
                 })
                 .collect();
@@ -404,14 +415,12 @@ fn draw<DB: DrawingBackend>(figure: usize, root: &DrawingArea<DB, Shift>, runs: 
 fn force_strain<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, runs: &[RunData]) -> Result<(), String> {
     let curves = punch_curves(runs, |_, r, i| r.strain[i], |r, i| r.force[i]);
     let (x, y) = (range(&curves, |p| p.0), range(&curves, |p| p.1));
-    let mut c = chart(
-        root,
-        "Punch force against strain",
-        x.clone(),
-        y.clone(),
-        STRAIN_DESC,
-        "whole-particle punch force F_i (N)",
-    )?;
+    let caption = if runs.len() == 1 {
+        "Punch force against strain"
+    } else {
+        "Punch force against strain (solid: dominant, dashed: secondary)"
+    };
+    let mut c = chart(root, caption, x.clone(), y.clone(), STRAIN_DESC, "whole-particle punch force F_i (N)")?;
     draw_curves(&mut c, &curves)?;
     let mut lines: Vec<(f64, f64)> = Vec::new();
     for run in runs {

@@ -123,7 +123,7 @@ impl Local {
         Local { k: vec![0.0; ndof * ndof], r: vec![0.0; ndof] }
     }
 
-    fn clear(&mut self) {
+    pub fn clear(&mut self) {
         self.k.iter_mut().for_each(|v| *v = 0.0);
         self.r.iter_mut().for_each(|v| *v = 0.0);
     }

@@ -1,0 +1,72 @@
+//! Criterion benches of the hot kernels: the material update (plastic, with the
+//! consistent tangent), one element's residual + tangent, and a full assembly of
+//! the `medium` mesh. `cargo bench --bench kernels`.
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use nalgebra::Matrix3;
+
+use triaxfem::config::MaterialParams;
+use triaxfem::material::PointState;
+use triaxfem::mesh::Mesh;
+use triaxfem::solver::assembly::{Assembler, Local};
+use triaxfem::solver::finite::{cell_kernel, CellModel, Element, Point};
+use triaxfem::solver::geometry::Geometry;
+
+/// A displacement field that yields much of the mesh: uniaxial 5 % compression
+/// along z with a small shear.
+fn displacement(mesh: &Mesh) -> Vec<f64> {
+    mesh.coords.iter().flat_map(|x| [0.02 * x[0] + 0.01 * x[2], 0.02 * x[1], -0.05 * x[2]]).collect()
+}
+
+fn benches(c: &mut Criterion) {
+    let material = MaterialParams::preset("ca").unwrap().model();
+    let f = Matrix3::new(1.01, 0.02, 0.0, 0.0, 1.01, 0.0, 0.0, 0.0, 0.95);
+    let state = PointState::default();
+    c.bench_function("material update, plastic, with tangent", |b| {
+        b.iter(|| material.update(std::hint::black_box(&f), &state, true).unwrap())
+    });
+
+    let mesh = Mesh::shipped("medium", 1.0).unwrap().unwrap();
+    let geometry = Geometry::new(&mesh, 2);
+    let assembler = Assembler::new(&mesh);
+    let u = displacement(&mesh);
+    let nq = geometry.n_quad();
+    let npe = mesh.kind.nodes();
+    let model = CellModel { geometry: &geometry, material: &material, element: Element::MeanDilatation };
+    let mut points = vec![Point::default(); mesh.n_cells() * nq];
+    let mut local = Local::new(3 * npe);
+    let mut ue = vec![0.0; 3 * npe];
+    assembler.gather(0, &u, &mut ue);
+    c.bench_function("mean-dilatation Tet10 residual + tangent", |b| {
+        b.iter(|| {
+            local.clear();
+            cell_kernel(&model, 0, &ue, &mut points[..nq], &mut local, true).unwrap()
+        })
+    });
+
+    let mut k = vec![0.0; assembler.pattern.nnz()];
+    let mut r = vec![0.0; assembler.n_dofs()];
+    let mut group = c.benchmark_group("assembly");
+    group.sample_size(10);
+    group.bench_function("medium mesh, residual + tangent", |b| {
+        b.iter(|| {
+            assembler
+                .assemble(
+                    &mut points,
+                    nq,
+                    |c, pts, local| {
+                        let mut ue = [0.0; 30];
+                        assembler.gather(c, &u, &mut ue[..3 * npe]);
+                        cell_kernel(&model, c, &ue[..3 * npe], pts, local, true)
+                    },
+                    Some(&mut k),
+                    &mut r,
+                )
+                .unwrap()
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(kernels, benches);
+criterion_main!(kernels);

@@ -1,0 +1,539 @@
+//! Studies: the product of ratios × materials × meshes × parameter values, each case
+//! an ordinary run directory under the study's output directory, run in parallel,
+//! resumable, shardable across a cluster, and summarised in `sweep.csv`.
+//!
+//! Order of the cases: ratios, then materials, then meshes, then the `set`
+//! parameters in the order given (the last varies fastest). Shard `i/n` takes the
+//! cases whose index `k` (from 0) has `k mod n = i − 1`, so `n` shards cover every
+//! case exactly once and interleave cheap and expensive ratios.
+//!
+//! A case is complete when its `summary.json` says `completed: true` for the same
+//! inputs (thread count aside) and the same mesh file (hash). Anything else — no
+//! summary (killed mid-run), an incomplete or failed run, changed inputs — is run
+//! again from the start. Since a run writes its summary last, an interrupted study
+//! never leaves a case that looks complete.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+use std::time::Instant;
+
+use crate::config::{fmt_num, InputError, LoadRatio, MaterialParams};
+use crate::output::plot::{plot_runs, RunData};
+use crate::output::read_history;
+use crate::output::vtk::VtkOutput;
+use crate::output::write_atomic;
+use crate::run::{execute, inputs_json, load_mesh, RunConfig, RunError};
+use crate::solver::finite::Element;
+use crate::solver::stepper::{Outcome, StepRecord};
+
+/// Material parameters a study may vary, as `--set` keys.
+pub const PARAMETERS: [&str; 6] = ["young", "nu", "sigma_y0", "k", "n", "radius"];
+
+/// Dominant strains at which `sweep.csv` reports the punch forces.
+pub const REPORT_STRAINS: [f64; 3] = [0.05, 0.10, 0.15];
+
+/// A study as the user wrote it (command line or TOML file), not yet checked.
+#[derive(Debug, Clone, Default, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StudyDefinition {
+    /// Ratios `a:b:c`, or `paper3` for the nine of Paper III.
+    #[serde(default)]
+    pub ratios: Vec<String>,
+    /// Material presets (`ca`, `ptfe`, `ca-paper1`) or TOML material files (`*.toml`).
+    #[serde(default)]
+    pub materials: Vec<String>,
+    /// Shipped mesh names or MSH paths.
+    #[serde(default)]
+    pub meshes: Vec<String>,
+    /// Parameter values: `key = [v1, v2]` or `key = "lo..hi:count"`; on the command
+    /// line `--set key=v1,v2` or `--set key=lo..hi:count`.
+    #[serde(default, deserialize_with = "set_table")]
+    pub set: Vec<(String, String)>,
+    pub until_density: Option<f64>,
+    pub max_strain: Option<f64>,
+    pub max_force: Option<f64>,
+    pub steps: Option<usize>,
+    #[serde(default)]
+    pub unconfined: bool,
+    pub vtk: Option<String>,
+}
+
+/// `[set]` of a study file: each value a list of numbers or a range string.
+fn set_table<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Vec<(String, String)>, D::Error> {
+    #[derive(serde::Deserialize)]
+    #[serde(untagged)]
+    enum Values {
+        List(Vec<f64>),
+        Text(String),
+    }
+    let table: std::collections::BTreeMap<String, Values> = serde::Deserialize::deserialize(d)?;
+    Ok(table
+        .into_iter()
+        .map(|(k, v)| {
+            let text = match v {
+                Values::List(l) => l.iter().map(|x| x.to_string()).collect::<Vec<_>>().join(","),
+                Values::Text(t) => t,
+            };
+            (k, text)
+        })
+        .collect())
+}
+
+/// Why a study cannot start.
+#[derive(Debug, thiserror::Error)]
+pub enum StudyError {
+    #[error("study file {path}: {why}")]
+    File { path: String, why: String },
+    #[error("invalid study entry '{entry}': {why}")]
+    Entry { entry: String, why: String },
+    #[error("study case {case}: {source}")]
+    Case { case: String, source: InputError },
+    #[error("{0}")]
+    Mesh(#[from] crate::mesh::MeshError),
+    #[error("invalid option --shard '{0}': expected i/n with 1 ≤ i ≤ n")]
+    Shard(String),
+}
+
+impl StudyDefinition {
+    /// Read a TOML study file (unknown keys are errors).
+    pub fn from_toml(path: &Path) -> Result<Self, StudyError> {
+        let fail = |why: String| StudyError::File { path: path.display().to_string(), why };
+        let text = std::fs::read_to_string(path).map_err(|e| fail(format!("cannot read: {e}")))?;
+        toml::from_str(&text).map_err(|e| fail(e.message().to_string()))
+    }
+
+    /// Fill what the command line leaves open from `file`: lists given on the
+    /// command line replace the file's, options given override it.
+    pub fn over(self, file: StudyDefinition) -> StudyDefinition {
+        let pick = |a: Vec<String>, b: Vec<String>| if a.is_empty() { b } else { a };
+        StudyDefinition {
+            ratios: pick(self.ratios, file.ratios),
+            materials: pick(self.materials, file.materials),
+            meshes: pick(self.meshes, file.meshes),
+            set: if self.set.is_empty() { file.set } else { self.set },
+            until_density: self.until_density.or(file.until_density),
+            max_strain: self.max_strain.or(file.max_strain),
+            max_force: self.max_force.or(file.max_force),
+            steps: self.steps.or(file.steps),
+            unconfined: self.unconfined || file.unconfined,
+            vtk: self.vtk.or(file.vtk),
+        }
+    }
+}
+
+/// The values of one `set` entry: a comma list, or `lo..hi:count` (count ≥ 2
+/// evenly spaced values from lo to hi inclusive).
+pub fn parse_values(key: &str, text: &str) -> Result<Vec<f64>, StudyError> {
+    let entry = format!("set {key}={text}");
+    let bad = |why: String| StudyError::Entry { entry: entry.clone(), why };
+    if !PARAMETERS.contains(&key) {
+        return Err(bad(format!("unknown parameter '{key}' (choose {})", PARAMETERS.join(", "))));
+    }
+    let number = |s: &str| -> Result<f64, StudyError> {
+        let s = s.trim();
+        if s.is_empty() {
+            return Err(bad("empty value".into()));
+        }
+        s.parse::<f64>().ok().filter(|v| v.is_finite()).ok_or_else(|| bad(format!("'{s}' is not a finite number")))
+    };
+    if text.trim().is_empty() {
+        return Err(bad("empty list".into()));
+    }
+    if let Some((lo, rest)) = text.split_once("..") {
+        let (hi, count) = rest.split_once(':').ok_or_else(|| bad("a range is lo..hi:count".into()))?;
+        let (lo, hi) = (number(lo)?, number(hi)?);
+        let count: usize = count
+            .trim()
+            .parse()
+            .ok()
+            .filter(|&c| c >= 2)
+            .ok_or_else(|| bad("the count of a range must be ≥ 2".into()))?;
+        if lo >= hi {
+            return Err(bad("a range needs lo < hi".into()));
+        }
+        return Ok((0..count).map(|i| lo + (hi - lo) * i as f64 / (count - 1) as f64).collect());
+    }
+    text.split(',').map(number).collect()
+}
+
+/// One case of a study.
+#[derive(Debug, Clone)]
+pub struct Case {
+    /// Directory name under the study's output directory (unique).
+    pub name: String,
+    pub config: RunConfig,
+    /// The `set` values of this case.
+    pub params: Vec<(String, f64)>,
+    /// Hash of the mesh file (for the completion check).
+    pub mesh_hash: String,
+}
+
+/// A checked study: every case's inputs are valid and every mesh loads.
+#[derive(Debug, Clone)]
+pub struct Study {
+    pub cases: Vec<Case>,
+    pub out: PathBuf,
+}
+
+impl Study {
+    /// Check a definition completely (so nothing fails after the first case
+    /// starts) and expand it into cases under `out`.
+    pub fn new(def: &StudyDefinition, out: &Path) -> Result<Study, StudyError> {
+        let entry = |entry: &str, why: &str| StudyError::Entry { entry: entry.into(), why: why.into() };
+        let mut ratios = Vec::new();
+        for r in if def.ratios.is_empty() { vec!["paper3".to_string()] } else { def.ratios.clone() } {
+            if r.trim() == "paper3" {
+                ratios.extend(LoadRatio::paper3());
+            } else {
+                ratios.push(r.parse().map_err(|e: InputError| entry(&format!("ratio {r}"), &e.to_string()))?);
+            }
+        }
+        let mut materials = Vec::new();
+        for m in if def.materials.is_empty() { vec!["ca".to_string()] } else { def.materials.clone() } {
+            let params = if m.ends_with(".toml") {
+                MaterialParams::from_toml(Path::new(&m))
+            } else {
+                MaterialParams::preset(&m)
+            };
+            materials.push(params.map_err(|e| entry(&format!("material {m}"), &e.to_string()))?);
+        }
+        let meshes =
+            if def.meshes.is_empty() { vec![crate::mesh::DEFAULT_MESH.to_string()] } else { def.meshes.clone() };
+        let mut hashes = Vec::new();
+        for m in &meshes {
+            hashes.push(load_mesh(m, 1.0)?.hash);
+        }
+        let mut sets: Vec<(String, Vec<f64>)> = Vec::new();
+        for (key, text) in &def.set {
+            if sets.iter().any(|(k, _)| k == key) {
+                return Err(entry(&format!("set {key}={text}"), "parameter given twice"));
+            }
+            sets.push((key.clone(), parse_values(key, text)?));
+        }
+        let vtk: VtkOutput = match &def.vtk {
+            Some(v) => v.parse().map_err(|e: String| entry(&format!("vtk {v}"), &e))?,
+            None => VtkOutput::Final,
+        };
+        // The product of the set values, last key fastest.
+        let mut combos: Vec<Vec<(String, f64)>> = vec![Vec::new()];
+        for (key, values) in &sets {
+            combos = combos
+                .into_iter()
+                .flat_map(|c| {
+                    values.iter().map(move |&v| {
+                        let mut c = c.clone();
+                        c.push((key.clone(), v));
+                        c
+                    })
+                })
+                .collect();
+        }
+        let mut cases: Vec<Case> = Vec::new();
+        for ratio in &ratios {
+            for material in &materials {
+                for (mesh, hash) in meshes.iter().zip(&hashes) {
+                    for combo in &combos {
+                        let mut m = material.clone();
+                        for (key, v) in combo {
+                            let i = PARAMETERS.iter().position(|p| p == key).expect("checked key");
+                            let mut values = [None; 6];
+                            values[i] = Some(*v);
+                            m.set(values);
+                        }
+                        let mut name = RunConfig::default_out(ratio, &m.name, mesh, def.unconfined)
+                            .file_name()
+                            .expect("a name")
+                            .to_string_lossy()
+                            .into_owned();
+                        for (key, v) in combo {
+                            name.push_str(&format!("-{key}_{}", fmt_num(*v)));
+                        }
+                        let base = name.clone();
+                        let mut k = 2;
+                        while cases.iter().any(|c| c.name == name) {
+                            name = format!("{base}-{k}");
+                            k += 1;
+                        }
+                        let config = RunConfig {
+                            ratio: ratio.clone(),
+                            material: m,
+                            mesh: mesh.clone(),
+                            until_density: Some(def.until_density.unwrap_or(0.95)),
+                            max_strain: def.max_strain,
+                            max_force: def.max_force,
+                            steps: def.steps.unwrap_or(40),
+                            out: out.join(&name),
+                            unconfined: def.unconfined,
+                            threads: 1,
+                            element: Element::MeanDilatation,
+                            quiet: true,
+                            vtk,
+                            plots: true,
+                        };
+                        config.validate().map_err(|source| StudyError::Case { case: name.clone(), source })?;
+                        cases.push(Case { name, config, params: combo.clone(), mesh_hash: hash.clone() });
+                    }
+                }
+            }
+        }
+        Ok(Study { cases, out: out.to_path_buf() })
+    }
+
+    /// The indices of shard `i` of `n` (1-based `i`).
+    pub fn shard(&self, shard: Option<(usize, usize)>) -> Vec<usize> {
+        match shard {
+            None => (0..self.cases.len()).collect(),
+            Some((i, n)) => (0..self.cases.len()).filter(|k| k % n == i - 1).collect(),
+        }
+    }
+}
+
+/// Parse `i/n`.
+pub fn parse_shard(s: &str) -> Result<(usize, usize), StudyError> {
+    let bad = || StudyError::Shard(s.to_string());
+    let (i, n) = s.split_once('/').ok_or_else(bad)?;
+    let (i, n): (usize, usize) = (i.trim().parse().map_err(|_| bad())?, n.trim().parse().map_err(|_| bad())?);
+    if i == 0 || n == 0 || i > n {
+        return Err(bad());
+    }
+    Ok((i, n))
+}
+
+/// Inputs that must match for a finished case to count (the thread count does not
+/// change results).
+fn comparable_inputs(mut v: serde_json::Value) -> serde_json::Value {
+    if let Some(o) = v.as_object_mut() {
+        o.remove("threads");
+    }
+    v
+}
+
+fn read_summary(dir: &Path) -> Option<serde_json::Value> {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).ok()?).ok()
+}
+
+/// Whether `case` has a finished, complete run with the same inputs and mesh.
+pub fn is_complete(case: &Case) -> bool {
+    let Some(summary) = read_summary(&case.config.out) else { return false };
+    summary["completed"] == true
+        && summary["mesh"]["fnv1a64"] == case.mesh_hash.as_str()
+        && comparable_inputs(summary["inputs"].clone()) == comparable_inputs(inputs_json(&case.config))
+}
+
+/// What happened to a case, for the progress view.
+#[derive(Debug)]
+pub enum Event<'a> {
+    Skipped { case: &'a Case },
+    Started { case: &'a Case },
+    Finished { case: &'a Case, outcome: &'a Result<Outcome, RunError>, seconds: f64 },
+}
+
+/// Counts of a study run.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Tally {
+    pub skipped: usize,
+    pub completed: usize,
+    pub incomplete: usize,
+    pub failed: usize,
+}
+
+/// Run the cases `indices` of `study` (skipping complete ones) on `jobs` parallel
+/// workers with `threads` assembly threads each. `stop` is polled after every step
+/// of every case (Ctrl-C); `on_event` sees each case start and finish (it is called
+/// from the worker threads, one at a time).
+pub fn run_cases(
+    study: &Study,
+    indices: &[usize],
+    jobs: usize,
+    threads: usize,
+    stop: &(dyn Fn() -> bool + Sync),
+    on_event: &(dyn Fn(Event) + Sync),
+) -> Tally {
+    let tally = Mutex::new(Tally::default());
+    let todo: Vec<&Case> = indices
+        .iter()
+        .map(|&k| &study.cases[k])
+        .filter(|case| {
+            let done = is_complete(case);
+            if done {
+                tally.lock().expect("tally").skipped += 1;
+                on_event(Event::Skipped { case });
+            }
+            !done
+        })
+        .collect();
+    let next = AtomicUsize::new(0);
+    let events = Mutex::new(());
+    std::thread::scope(|scope| {
+        for _ in 0..jobs.max(1).min(todo.len().max(1)) {
+            scope.spawn(|| {
+                let pool = rayon::ThreadPoolBuilder::new().num_threads(threads.max(1)).build();
+                loop {
+                    let k = next.fetch_add(1, Ordering::SeqCst);
+                    if k >= todo.len() || stop() {
+                        break;
+                    }
+                    let case = todo[k];
+                    let mut config = case.config.clone();
+                    config.threads = threads.max(1);
+                    {
+                        let _one = events.lock().expect("events");
+                        on_event(Event::Started { case });
+                    }
+                    let t0 = Instant::now();
+                    let run = || execute(&config, |_, _, _| !stop()).map(|r| r.outcome);
+                    let outcome = match &pool {
+                        Ok(pool) => pool.install(run),
+                        Err(_) => run(),
+                    };
+                    {
+                        let mut t = tally.lock().expect("tally");
+                        match &outcome {
+                            Ok(Outcome::Completed { .. }) => t.completed += 1,
+                            Ok(Outcome::Incomplete { .. }) => t.incomplete += 1,
+                            Err(_) => t.failed += 1,
+                        }
+                    }
+                    let _one = events.lock().expect("events");
+                    on_event(Event::Finished { case, outcome: &outcome, seconds: t0.elapsed().as_secs_f64() });
+                }
+            });
+        }
+    });
+    tally.into_inner().expect("tally")
+}
+
+/// Linear interpolation of the punch forces at dominant strain `e` (None beyond the
+/// last converged step).
+fn forces_at(history: &[StepRecord], axis: usize, e: f64) -> Option<[f64; 3]> {
+    let mut prev = (0.0, [0.0; 3]);
+    for r in history {
+        let s = r.strain[axis];
+        if s >= e - 1e-12 {
+            let t = if s > prev.0 { (e - prev.0) / (s - prev.0) } else { 1.0 };
+            return Some([0, 1, 2].map(|i| prev.1[i] + t.clamp(0.0, 1.0) * (r.force[i] - prev.1[i])));
+        }
+        prev = (s, r.force);
+    }
+    None
+}
+
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
+/// The header of `sweep.csv`.
+pub fn sweep_columns() -> Vec<String> {
+    let mut c: Vec<String> = ["case", "ratio", "unconfined", "material", "mesh"].map(String::from).to_vec();
+    c.extend(["young_MPa", "nu", "sigma_y0_MPa", "k_MPa", "n", "radius_mm"].map(String::from));
+    c.extend(
+        ["status", "stop_reason", "load_steps", "final_dominant_strain", "final_relative_density"].map(String::from),
+    );
+    c.extend(["final_force_x_N", "final_force_y_N", "final_force_z_N"].map(String::from));
+    for e in REPORT_STRAINS {
+        for axis in ["x", "y", "z"] {
+            c.push(format!("force_{axis}_N_at_{e:.2}"));
+        }
+    }
+    c
+}
+
+/// `sweep.csv` of every case of the study, from what is on disk (so merging shards
+/// and a single run give the same file). Status: `complete`, `incomplete` (finished
+/// without reaching its stop criterion), `not run` (no summary: never started,
+/// killed, or failed before the end) or `stale` (finished with other inputs).
+pub fn sweep_csv(study: &Study) -> String {
+    let mut s = sweep_columns().join(",");
+    s.push('\n');
+    for case in &study.cases {
+        let c = &case.config;
+        let m = &c.material;
+        let mut row =
+            vec![case.name.clone(), c.ratio.to_string(), c.unconfined.to_string(), m.name.clone(), c.mesh.clone()];
+        row.extend([m.young, m.nu, m.sigma_y0, m.k, m.n, m.radius].map(|v| v.to_string()));
+        let summary = read_summary(&c.out);
+        let status = match &summary {
+            None => "not run",
+            Some(_) if is_complete(case) => "complete",
+            Some(v) if v["completed"] == false => "incomplete",
+            Some(_) => "stale",
+        };
+        let history = read_history(&c.out.join("history.csv")).unwrap_or_default();
+        let reason = summary.as_ref().and_then(|v| v["stop_reason"].as_str().map(String::from)).unwrap_or_default();
+        row.push(status.into());
+        row.push(reason);
+        if matches!(status, "complete" | "incomplete") && !history.is_empty() {
+            let last = history.last().expect("non-empty");
+            let axis = c.ratio.dominant();
+            row.push(history.len().to_string());
+            row.push(last.strain[axis].to_string());
+            row.push(last.relative_density.to_string());
+            row.extend(last.force.map(|f| f.to_string()));
+            for e in REPORT_STRAINS {
+                match forces_at(&history, axis, e) {
+                    Some(f) => row.extend(f.map(|v| v.to_string())),
+                    None => row.extend([String::new(), String::new(), String::new()]),
+                }
+            }
+        } else {
+            row.extend(std::iter::repeat_n(String::new(), 6 + 3 * REPORT_STRAINS.len()));
+        }
+        s.push_str(&row.iter().map(|f| csv_field(f)).collect::<Vec<_>>().join(","));
+        s.push('\n');
+    }
+    s
+}
+
+/// Write `sweep.csv` and the overlay plots (every case with a history, in study
+/// order: Paper III Figures 19–20 for `--ratio paper3`) into the study directory.
+pub fn write_results(study: &Study) -> Result<Vec<PathBuf>, RunError> {
+    let output_error = |path: &Path| {
+        let path = path.to_path_buf();
+        move |source| RunError::Output { path: path.clone(), source }
+    };
+    std::fs::create_dir_all(&study.out).map_err(output_error(&study.out))?;
+    let csv = study.out.join("sweep.csv");
+    write_atomic(&csv, sweep_csv(study).as_bytes()).map_err(output_error(&csv))?;
+    let runs: Vec<RunData> = study.cases.iter().filter_map(|c| RunData::load(&c.config.out).ok()).collect();
+    let mut files = vec![csv];
+    if !runs.is_empty() {
+        files.extend(plot_runs(&runs, &study.out.join("plots"))?);
+    }
+    Ok(files)
+}
+
+/// A Slurm job-array script running `shards` shards of the study (one task each),
+/// and the merge step as a dependent job. `command` is the study's command line
+/// without `--emit`, `--shards`, `--shard` and `--jobs` (already shell-quoted).
+pub fn slurm_script(command: &str, out: &Path, shards: usize, cpus: usize) -> String {
+    let out = shell_quote(&out.display().to_string());
+    format!(
+        "#!/bin/bash
+# triaxfem study as a Slurm job array: {shards} shards, one per array task.
+# Submit with:   sbatch {out}/sweep.slurm
+# The last task to finish is not special: after the array, run the merge step
+#   sbatch --dependency=afterok:<array job id> --wrap '{command} merge'
+# (or run it by hand), which writes {out}/sweep.csv and the overlay plots.
+#SBATCH --job-name=triaxfem-sweep
+#SBATCH --array=1-{shards}
+#SBATCH --cpus-per-task={cpus}
+#SBATCH --output={out}/slurm-%A_%a.out
+set -euo pipefail
+{command} --shard \"${{SLURM_ARRAY_TASK_ID}}/{shards}\" --jobs 1 --threads \"${{SLURM_CPUS_PER_TASK:-{cpus}}}\"
+"
+    )
+}
+
+/// Quote a word for a POSIX shell when it needs it.
+pub fn shell_quote(s: &str) -> String {
+    if !s.is_empty() && s.chars().all(|c| c.is_ascii_alphanumeric() || "-_./:=,+@%".contains(c)) {
+        s.to_string()
+    } else {
+        format!("'{}'", s.replace('\'', "'\\''"))
+    }
+}

@@ -1,0 +1,207 @@
+//! Studies (issue 6): invalid definitions fail before any case starts; a rerun skips
+//! complete cases and says so; a killed study resumes to the same results; shards
+//! run separately (through the emitted Slurm script) and merged give the same
+//! `sweep.csv` as one run.
+
+mod common;
+use common::{temp_dir, triaxfem};
+
+use std::path::Path;
+use std::process::Command;
+
+use triaxfem::sweep::{parse_shard, parse_values, Study, StudyDefinition};
+
+/// A small study: 2 ratios × 2 yield stresses on the coarse mesh, to ε = 0.006.
+const STUDY: [&str; 15] = [
+    "sweep",
+    "--ratio",
+    "5:5:5",
+    "--ratio",
+    "5:5:2",
+    "--mesh",
+    "coarse",
+    "--set",
+    "sigma_y0=30,45",
+    "--max-strain",
+    "0.006",
+    "--steps",
+    "2",
+    "--vtk",
+    "off",
+];
+
+fn study_args<'a>(out: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
+    let mut v = STUDY.to_vec();
+    v.extend(["--out", out]);
+    v.extend_from_slice(extra);
+    v
+}
+
+fn case_dirs(dir: &Path) -> Vec<String> {
+    let mut names: Vec<String> = std::fs::read_dir(dir)
+        .map(|d| d.flatten().filter(|e| e.path().is_dir()).map(|e| e.file_name().to_string_lossy().into()).collect())
+        .unwrap_or_default();
+    names.sort();
+    names
+}
+
+/// Requirement (issue 6): invalid study definitions (unknown parameter, empty list,
+/// bad range, bad ratio, material or mesh, bad study file, bad shard) fail before
+/// any case starts, with a one-line message naming the entry (exit code 2).
+#[test]
+fn invalid_study_definitions_fail_before_any_case_starts() {
+    let dir = temp_dir("sweep-invalid");
+    let bad_file = dir.join("study.toml");
+    std::fs::write(&bad_file, "ratios = [\"5:5:2\"]\nmeshes = [\"coarse\"]\nsteeps = 4\n").unwrap();
+    let bad_file = bad_file.display().to_string();
+    let cases: Vec<(Vec<&str>, String)> = vec![
+        (
+            vec!["--set", "foo=1,2"],
+            "invalid study entry 'set foo=1,2': unknown parameter 'foo' (choose young, nu, sigma_y0, k, n, radius)".into(),
+        ),
+        (vec!["--set", "k="], "invalid study entry 'set k=': empty list".into()),
+        (vec!["--set", "k=1,,2"], "invalid study entry 'set k=1,,2': empty value".into()),
+        (vec!["--set", "k=1,two"], "invalid study entry 'set k=1,two': 'two' is not a finite number".into()),
+        (vec!["--set", "k=5..1:3"], "invalid study entry 'set k=5..1:3': a range needs lo < hi".into()),
+        (vec!["--set", "k=1..5:1"], "invalid study entry 'set k=1..5:1': the count of a range must be ≥ 2".into()),
+        (vec!["--set", "k=1..5"], "invalid study entry 'set k=1..5': a range is lo..hi:count".into()),
+        (vec!["--set", "k"], "invalid study entry 'set k': expected KEY=v1,v2,... or KEY=lo..hi:count".into()),
+        (vec!["--set", "k=1", "--set", "k=2"], "invalid study entry 'set k=2': parameter given twice".into()),
+        (vec!["--set", "nu=0.3,0.6"], "study case 5-5-2-ca-coarse-nu_0.6: invalid material: nu = 0.6 (ν must be in (−1, 0.5))".into()),
+        (vec!["--ratio", "5:5"], "invalid study entry 'ratio 5:5': invalid ratio '5:5': expected three numbers a:b:c (x:y:z), e.g. 5:5:2".into()),
+        (vec!["--material", "steel"], "invalid study entry 'material steel': unknown material 'steel' (choose ca, ptfe or ca-paper1)".into()),
+        (vec!["--vtk", "sometimes"], "invalid study entry 'vtk sometimes': invalid option --vtk 'sometimes': expected every=N (N ≥ 1), final or off".into()),
+        (vec!["--max-strain", "2"], "study case 5-5-2-ca-coarse: invalid option --max-strain 2: must be in (0, 1)".into()),
+        (vec!["--shard", "4/3"], "invalid option --shard '4/3': expected i/n with 1 ≤ i ≤ n".into()),
+        (vec!["--study", &bad_file], format!("study file {bad_file}: unknown field `steeps`, expected one of `ratios`, `materials`, `meshes`, `set`, `until_density`, `max_strain`, `max_force`, `steps`, `unconfined`, `vtk`")),
+    ];
+    for (extra, expected) in cases {
+        let out = dir.join("out");
+        let out_s = out.display().to_string();
+        let mut args = vec!["sweep", "--out", &out_s];
+        if !extra.contains(&"--ratio") {
+            args.extend(["--ratio", "5:5:2"]);
+        }
+        if !extra.contains(&"--study") {
+            args.extend(["--mesh", "coarse"]);
+        }
+        args.extend(&extra);
+        let (code, _, stderr) = triaxfem(&args);
+        assert_eq!(code, 2, "{extra:?}: {stderr}");
+        assert_eq!(stderr.trim_end(), format!("error: {expected}"), "{extra:?}");
+        assert!(case_dirs(&out).is_empty(), "{extra:?}: a case started");
+    }
+    let (code, _, stderr) = triaxfem(&["sweep", "--mesh", "/nonexistent/octant.msh", "--ratio", "5:5:2"]);
+    assert_eq!(code, 2);
+    assert!(stderr.starts_with("error: mesh /nonexistent/octant.msh: cannot read:"), "{stderr}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Requirement (issue 6): the definition expands to the documented product, named
+/// readably and uniquely, and `n` shards cover every case exactly once.
+#[test]
+fn study_expands_to_the_product_and_shards_partition_it() {
+    let def = StudyDefinition {
+        ratios: vec!["paper3".into(), "0:0:1".into()],
+        materials: vec!["ca".into(), "ptfe".into()],
+        meshes: vec!["coarse".into()],
+        set: vec![("k".into(), "0..4:3".into())],
+        unconfined: true,
+        ..Default::default()
+    };
+    let study = Study::new(&def, Path::new("/tmp/x")).unwrap();
+    assert_eq!(study.cases.len(), 10 * 2 * 3);
+    assert_eq!(study.cases[0].name, "5-5-5-unconfined-ca-coarse-k_0");
+    assert_eq!(study.cases[2].name, "5-5-5-unconfined-ca-coarse-k_4");
+    assert_eq!(study.cases[3].name, "5-5-5-unconfined-ptfe-coarse-k_0");
+    assert_eq!(study.cases[2].config.material.k, 4.0);
+    assert_eq!(parse_values("k", "0..4:3").unwrap(), vec![0.0, 2.0, 4.0]);
+    let mut seen = vec![0; study.cases.len()];
+    for i in 1..=7 {
+        for k in study.shard(Some(parse_shard(&format!("{i}/7")).unwrap())) {
+            seen[k] += 1;
+        }
+    }
+    assert!(seen.iter().all(|&n| n == 1), "{seen:?}");
+    let mut names: Vec<&str> = study.cases.iter().map(|c| c.name.as_str()).collect();
+    names.sort();
+    names.dedup();
+    assert_eq!(names.len(), study.cases.len(), "names are unique");
+}
+
+fn sweep_csv(dir: &Path) -> String {
+    std::fs::read_to_string(dir.join("sweep.csv")).unwrap()
+}
+
+/// Requirement (issue 6): a study writes sweep.csv (one row per case) and the
+/// overlay plots; a second invocation does no work and says so; a study killed
+/// midway and rerun completes with the same results as an uninterrupted run; the
+/// emitted Slurm job array, its tasks run one by one as Slurm would, plus `sweep
+/// merge` give the same sweep.csv too.
+#[test]
+fn sweeps_resume_after_a_kill_and_shards_merge_to_the_same_results() {
+    let dir = temp_dir("sweep-resume");
+    // Uninterrupted.
+    let whole = dir.join("whole");
+    let whole_s = whole.display().to_string();
+    let (code, _, stderr) = triaxfem(&study_args(&whole_s, &[]));
+    assert_eq!(code, 0, "{stderr}");
+    let reference = sweep_csv(&whole);
+    assert_eq!(reference.lines().count(), 5, "{reference}");
+    assert!(reference.lines().skip(1).all(|l| l.contains(",complete,dominant strain reached 0.006,")), "{reference}");
+    for plot in ["force_strain", "pressure_constraint", "contact_pressure_area", "density_strain"] {
+        assert!(whole.join(format!("plots/{plot}.png")).exists());
+    }
+    // Again: nothing to do.
+    let (code, _, stderr) = triaxfem(&study_args(&whole_s, &[]));
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stderr.contains("nothing to run: all 4 cases are already complete"), "{stderr}");
+    assert!(!stderr.contains("started"), "{stderr}");
+    assert_eq!(sweep_csv(&whole), reference);
+
+    // Killed after the first case finished, then rerun.
+    let killed = dir.join("killed");
+    let killed_s = killed.display().to_string();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_triaxfem"))
+        .args(study_args(&killed_s, &["--jobs", "1", "--quiet"]))
+        .spawn()
+        .unwrap();
+    let t0 = std::time::Instant::now();
+    while case_dirs(&killed).iter().filter(|c| killed.join(c).join("summary.json").exists()).count() < 1
+        || case_dirs(&killed).len() < 2
+    {
+        assert!(t0.elapsed().as_secs() < 300, "the study did not start");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(!killed.join("sweep.csv").exists(), "a killed study wrote no sweep.csv");
+    let (code, _, stderr) = triaxfem(&study_args(&killed_s, &[]));
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stderr.contains("already complete, skipped"), "the finished case was not rerun: {stderr}");
+    assert_eq!(sweep_csv(&killed), reference, "resumed study differs");
+
+    // The Slurm job array: three tasks, run one after the other, then the merge.
+    let sharded = dir.join("sharded");
+    let sharded_s = sharded.display().to_string();
+    let (code, stdout, stderr) = triaxfem(&study_args(&sharded_s, &["--emit", "slurm", "--shards", "3"]));
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains("(4 cases in 3 array tasks)"), "{stdout}");
+    let script = std::fs::read_to_string(sharded.join("sweep.slurm")).unwrap();
+    assert!(script.contains("#SBATCH --array=1-3") && !script.contains("--emit"), "{script}");
+    for task in 1..=3 {
+        let status = Command::new("bash")
+            .arg(sharded.join("sweep.slurm"))
+            .env("SLURM_ARRAY_TASK_ID", task.to_string())
+            .env("SLURM_CPUS_PER_TASK", "1")
+            .output()
+            .unwrap();
+        assert!(status.status.success(), "task {task}: {}", String::from_utf8_lossy(&status.stderr));
+        assert!(String::from_utf8_lossy(&status.stderr).contains(&format!("shard {task}/3")));
+    }
+    assert!(!sharded.join("sweep.csv").exists(), "shards leave the merge to the merge step");
+    let (code, _, stderr) = triaxfem(&study_args(&sharded_s, &["merge"]));
+    assert_eq!(code, 0, "{stderr}");
+    assert_eq!(sweep_csv(&sharded), reference, "merged shards differ from one run");
+    let _ = std::fs::remove_dir_all(&dir);
+}
