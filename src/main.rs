@@ -79,6 +79,10 @@ struct RunArgs {
     /// No progress output (errors only).
     #[arg(long)]
     quiet: bool,
+    /// CG iterations allowed on a Newton correction with the last factorisation as
+    /// preconditioner before factorising anew (0: factorise every iteration).
+    #[arg(long, default_value_t = triaxfem::solver::stepper::SolverSettings::default().krylov_max_iterations)]
+    krylov_iterations: usize,
 }
 
 #[derive(clap::Args, Debug)]
@@ -187,6 +191,12 @@ struct SweepArgs {
     quiet: bool,
 }
 
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq)]
+enum BenchCase {
+    Medium,
+    Paper,
+}
+
 #[derive(clap::ValueEnum, Clone, Copy, Debug)]
 enum SweepAction {
     Merge,
@@ -224,6 +234,23 @@ enum Command {
         /// Also time LDLT and LU.
         #[arg(long)]
         all_methods: bool,
+    },
+    /// Run the fixed benchmark cases (5:5:2 on medium, 5:5:5 on paper, CA, to
+    /// D = 0.95) and write JSON: wall time, per-phase times, steps, Newton
+    /// iterations, factorisations, DOFs, factor non-zeros, peak memory, threads.
+    Bench {
+        /// Which cases: medium (5:5:2 on medium), paper (5:5:5 on paper); default both.
+        #[arg(long = "case", value_enum)]
+        cases: Vec<BenchCase>,
+        /// JSON output file (default: standard output).
+        #[arg(long)]
+        out: Option<std::path::PathBuf>,
+        /// Assembly threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// As for a run: CG iterations with an earlier factorisation (0: off).
+        #[arg(long, default_value_t = triaxfem::solver::stepper::SolverSettings::default().krylov_max_iterations)]
+        krylov_iterations: usize,
     },
     /// Plot one or several run directories (overlaid): force–strain, nominal
     /// pressure–Φ, mean pressure and area–strain, density–strain, as SVG and PNG.
@@ -289,6 +316,9 @@ fn main() -> ExitCode {
         Some(Command::Mesh { mesh }) => mesh_info(&mesh).map_err(|e| (EXIT_INPUT, e)),
         Some(Command::BenchLinear { all_methods }) => bench_linear(all_methods).map_err(|e| (1, e)),
         Some(Command::Plot { dirs, out }) => plot(&dirs, out),
+        Some(Command::Bench { cases, out, threads, krylov_iterations }) => {
+            bench(&cases, out.as_deref(), threads, krylov_iterations)
+        }
         Some(Command::Sweep(args)) => sweep(&args),
         Some(Command::Material { path, strain, steps, material, out }) => {
             material_path(path, strain, steps, &material, out.as_deref())
@@ -347,6 +377,7 @@ fn build_config(a: &RunArgs, ratio: LoadRatio, out: Option<std::path::PathBuf>) 
         quiet: a.quiet,
         vtk: a.vtk.parse()?,
         plots: true,
+        krylov_iterations: a.krylov_iterations,
     };
     config.validate().map_err(|e| e.to_string())?;
     Ok(config)
@@ -428,6 +459,99 @@ fn run_case(config: RunConfig) -> Result<(), (u8, String)> {
             )),
         },
     }
+}
+
+/// Peak resident memory of this process so far (MiB), from /proc (Linux only).
+fn peak_memory_mib() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib / 1024.0)
+}
+
+fn bench(
+    cases: &[BenchCase],
+    out: Option<&std::path::Path>,
+    threads: Option<usize>,
+    krylov_iterations: usize,
+) -> Result<(), (u8, String)> {
+    let cases = if cases.is_empty() { vec![BenchCase::Medium, BenchCase::Paper] } else { cases.to_vec() };
+    let threads = threads.unwrap_or_else(cores).max(1);
+    let _ = rayon::ThreadPoolBuilder::new().num_threads(threads).build_global();
+    let mut results = Vec::new();
+    for case in cases {
+        let (ratio, mesh) = match case {
+            BenchCase::Medium => ("5:5:2", "medium"),
+            BenchCase::Paper => ("5:5:5", "paper"),
+        };
+        let dir = std::env::temp_dir().join(format!("triaxfem-bench-{}-{mesh}", std::process::id()));
+        let config = RunConfig {
+            ratio: ratio.parse().expect("valid"),
+            material: triaxfem::config::MaterialParams::preset("ca").expect("preset"),
+            mesh: mesh.into(),
+            until_density: Some(0.95),
+            max_strain: None,
+            max_force: None,
+            steps: 40,
+            out: dir.clone(),
+            unconfined: false,
+            threads,
+            element: Element::MeanDilatation,
+            quiet: true,
+            vtk: triaxfem::output::vtk::VtkOutput::Final,
+            plots: true,
+            krylov_iterations,
+        };
+        eprintln!("bench: {ratio} on {mesh} ...");
+        let t0 = Instant::now();
+        let r = execute(&config, |_, _, _| true).map_err(|e| (1, e.to_string()))?;
+        let wall = t0.elapsed().as_secs_f64();
+        let _ = std::fs::remove_dir_all(&dir);
+        let t = r.timing;
+        let c = r.counters;
+        let last = r.history.last().copied();
+        eprintln!("bench: {ratio} on {mesh}: {wall:.1} s, {} steps, {} factorisations", c.load_steps, c.factorizations);
+        results.push(serde_json::json!({
+            "case": format!("{ratio} {mesh}"),
+            "ratio": ratio,
+            "mesh": mesh,
+            "completed": matches!(r.outcome, Outcome::Completed { .. }),
+            "wall_s": wall,
+            "phases_s": {
+                "setup (geometry, ordering, symbolic)": t.setup_s,
+                "assembly incl. material updates": t.assembly_s,
+                "contact": t.contact_s,
+                "numeric factorisation": t.factorization_s,
+                "triangular solves": t.solve_s,
+                "cg (matrix-vector products)": t.krylov_s,
+                "output and rest (mesh load, history, fields, plots)": wall - t.total_s - t.setup_s,
+            },
+            "load_steps": c.load_steps,
+            "cutbacks": c.cutbacks,
+            "newton_iterations": c.newton_iterations,
+            "factorizations": c.factorizations,
+            "reused_factorizations": c.reused_factorizations,
+            "krylov_iterations": c.krylov_iterations,
+            "seconds_per_newton_iteration": wall / c.newton_iterations.max(1) as f64,
+            "seconds_per_factorization": t.factorization_s / c.factorizations.max(1) as f64,
+            "dofs": r.factor.dofs,
+            "matrix_nonzeros": r.factor.matrix_nonzeros,
+            "factor_nonzeros": r.factor.factor_nonzeros,
+            "peak_memory_mib_so_far": peak_memory_mib(),
+            "threads": threads,
+            "krylov_iterations_setting": krylov_iterations,
+            "final_force_N": last.map(|l| l.force),
+            "final_relative_density": last.map(|l| l.relative_density),
+        }));
+    }
+    let json = serde_json::to_string_pretty(&serde_json::json!({
+        "triaxfem_version": env!("CARGO_PKG_VERSION"),
+        "cores": cores(),
+        "cases": results,
+    }))
+    .expect("serialisable")
+        + "\n";
+    write_or_print(out, &json)
 }
 
 fn cores() -> usize {
@@ -620,11 +744,16 @@ fn material_path(
     };
     let table = run_path(&m.model(), p, strain, steps).map_err(|e| (3, format!("material path failed: {e}")))?;
     let csv = path_csv(&table);
+    write_or_print(out, &csv)
+}
+
+/// Write `text` atomically to `out`, or print it when no file is given.
+fn write_or_print(out: Option<&std::path::Path>, text: &str) -> Result<(), (u8, String)> {
     match out {
-        Some(file) => triaxfem::output::write_atomic(file, csv.as_bytes())
+        Some(file) => triaxfem::output::write_atomic(file, text.as_bytes())
             .map_err(|e| (EXIT_INPUT, format!("output file {}: {e}", file.display()))),
         None => {
-            print!("{csv}");
+            print!("{text}");
             Ok(())
         }
     }

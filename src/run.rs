@@ -11,8 +11,8 @@ use crate::output::plot::{plot_runs, PlotError, RunData};
 use crate::output::vtk::{FieldSeries, VtkOutput};
 use crate::output::{history_csv, write_atomic};
 use crate::solver::finite::Element;
-use crate::solver::linear::LinearError;
-use crate::solver::stepper::{Outcome, Simulation, SolverSettings, StepRecord, StopCriteria};
+use crate::solver::linear::{FactorStats, LinearError};
+use crate::solver::stepper::{Counters, Outcome, Simulation, SolverSettings, StepRecord, StopCriteria, Timing};
 
 /// Everything a run needs, validated.
 #[derive(Debug, Clone, serde::Serialize)]
@@ -35,6 +35,9 @@ pub struct RunConfig {
     pub vtk: VtkOutput,
     /// Write the four figures into `plots/` at the end.
     pub plots: bool,
+    /// CG iterations allowed with an earlier factorisation before factorising anew
+    /// (0: factorise at every Newton iteration).
+    pub krylov_iterations: usize,
 }
 
 impl RunConfig {
@@ -106,6 +109,9 @@ pub struct RunResult {
     pub outcome: Outcome,
     pub history: Vec<StepRecord>,
     pub out: PathBuf,
+    pub timing: Timing,
+    pub counters: Counters,
+    pub factor: FactorStats,
 }
 
 pub fn load_mesh(spec: &str, radius: f64) -> Result<Mesh, MeshError> {
@@ -159,7 +165,12 @@ pub fn execute(
     config.validate()?;
     prepare_out(&config.out)?;
     let mesh = load_mesh(&config.mesh, config.material.radius)?;
-    let settings = SolverSettings { element: config.element, threads: config.threads, ..Default::default() };
+    let settings = SolverSettings {
+        element: config.element,
+        threads: config.threads,
+        krylov_max_iterations: config.krylov_iterations,
+        ..Default::default()
+    };
     let mut sim = Simulation::new(&mesh, config.material.model(), config.ratio.clone(), config.unconfined, settings)?;
     let stop = StopCriteria {
         relative_density: config.until_density,
@@ -209,7 +220,14 @@ pub fn execute(
     }
     let summary = summary_json(config, &mesh, &sim, &outcome);
     write_atomic(&out.join("summary.json"), summary.as_bytes()).map_err(output_error(out))?;
-    Ok(RunResult { outcome, history: sim.history.clone(), out: out.clone() })
+    Ok(RunResult {
+        outcome,
+        history: sim.history.clone(),
+        out: out.clone(),
+        timing: sim.timing,
+        counters: sim.counters,
+        factor: sim.factor_stats(),
+    })
 }
 
 /// The resolved inputs of a run, as `summary.json` records them.
@@ -227,6 +245,7 @@ pub fn inputs_json(config: &RunConfig) -> serde_json::Value {
         "threads": config.threads,
         "element": config.element,
         "vtk": config.vtk,
+        "krylov_iterations": config.krylov_iterations,
     })
 }
 

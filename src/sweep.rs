@@ -270,6 +270,7 @@ impl Study {
                             quiet: true,
                             vtk,
                             plots: true,
+                            krylov_iterations: crate::solver::stepper::SolverSettings::default().krylov_max_iterations,
                         };
                         config.validate().map_err(|source| StudyError::Case { case: name.clone(), source })?;
                         cases.push(Case { name, config, params: combo.clone(), mesh_hash: hash.clone() });

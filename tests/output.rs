@@ -33,6 +33,7 @@ fn small_run(out: &Path, vtk: VtkOutput) -> RunConfig {
         quiet: true,
         vtk,
         plots: true,
+        krylov_iterations: SolverSettings::default().krylov_max_iterations,
     }
 }
 

@@ -236,12 +236,14 @@ fn hydrostatic_compression_stiffens_as_density_approaches_one() {
 /// Requirement: a numerical failure inside a step becomes a cutback, and after the
 /// smallest step the run stops cleanly: the outcome is incomplete, the message
 /// names the step, the strain and the cause, and the converged history is kept.
-/// Forced here by allowing only two Newton iterations and a smallest increment of
-/// 1e-3: the first steps converge, a later one cannot.
+/// Forced here by allowing only three Newton iterations and a smallest increment of
+/// 1e-3: the first steps converge, a later one cannot. (Exact Newton corrections —
+/// no factorisation reuse — so the small first steps converge in three iterations;
+/// with the inexact CG corrections they need a fourth and none would converge.)
 #[test]
 fn numerical_failure_ends_the_run_incomplete_with_the_history_kept() {
     let mesh = coarse();
-    let settings = SolverSettings { max_newton: 3, min_step: 1e-3, ..Default::default() };
+    let settings = SolverSettings { max_newton: 3, min_step: 1e-3, krylov_max_iterations: 0, ..Default::default() };
     let ratio: LoadRatio = "5:5:2".parse().unwrap();
     let mut sim = Simulation::new(&mesh, ca(), ratio, false, settings).unwrap();
     let outcome = sim.run(&strain_stop(0.1), 0.004, |_, _| true);
@@ -295,4 +297,26 @@ fn zero_entries_hold_the_punch_and_unconfined_removes_it_and_force_stops() {
     assert_eq!(outcome, Outcome::Completed { reason: "punch force reached 5 N".into() });
     let h = &sim.history;
     assert!(h.last().unwrap().force[0] >= 5.0 && h[h.len() - 2].force.iter().all(|&f| f < 5.0));
+}
+
+/// Requirement (issue 8): reusing factorisations as CG preconditioners (opt-in,
+/// `--krylov-iterations 8`) saves factorisations without changing the curves: every
+/// force within 0.1 % (the issue's bound; measured 5e-8 on coarse to ε = 0.06 and
+/// 2e-12 on medium to ε = 0.05) of the run that factorises at every iteration.
+#[test]
+fn factorisation_reuse_leaves_the_forces_unchanged() {
+    let mesh = coarse();
+    let exact = SolverSettings { krylov_max_iterations: 0, ..Default::default() };
+    let a = simulate(&mesh, ca(), "5:5:2", false, exact, 0.03, 0.003);
+    let reuse = SolverSettings { krylov_max_iterations: 8, ..Default::default() };
+    let b = simulate(&mesh, ca(), "5:5:2", false, reuse, 0.03, 0.003);
+    assert!(b.counters.reused_factorizations > 0, "{:?}", b.counters);
+    assert!(b.counters.factorizations < a.counters.factorizations, "{:?} vs {:?}", b.counters, a.counters);
+    // The step sequences may differ (a cutback in one and not the other), so the
+    // curves are compared at the final strain, which both reach exactly.
+    let (x, y) = (a.history.last().unwrap(), b.history.last().unwrap());
+    assert!((x.strain[0] - y.strain[0]).abs() < 1e-12, "{:?} vs {:?}", x.strain, y.strain);
+    for i in 0..3 {
+        assert!(rel(x.force[i], y.force[i]) < 1e-3, "{:?} vs {:?}", x.force, y.force);
+    }
 }

@@ -241,6 +241,11 @@ impl LinearSolver {
         Ok(())
     }
 
+    /// Whether a factorisation is available to solve with.
+    pub fn is_factorized(&self) -> bool {
+        self.factorized
+    }
+
     /// Solve `A x = b` in place with the last factorisation.
     pub fn solve(&mut self, rhs: &mut [f64]) -> Result<(), LinearError> {
         if !self.factorized {

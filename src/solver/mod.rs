@@ -5,6 +5,7 @@ pub mod dofs;
 pub mod elastic;
 pub mod finite;
 pub mod geometry;
+pub mod krylov;
 pub mod linear;
 pub mod ordering;
 pub mod stepper;

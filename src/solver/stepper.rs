@@ -25,6 +25,7 @@ use super::assembly::{apply_constraints, Assembler};
 use super::dofs::DofMap;
 use super::finite::{cell_kernel, CellModel, Element, Point};
 use super::geometry::Geometry;
+use super::krylov;
 use super::linear::{LinearError, LinearSolver, Method};
 use super::ordering;
 
@@ -50,6 +51,15 @@ pub struct SolverSettings {
     /// pool; the factorisation is always sequential, see `Simulation::new`).
     pub threads: usize,
     pub method: Method,
+    /// Reuse the last factorisation as the preconditioner of CG on the current
+    /// tangent for up to this many iterations before factorising anew (0: always
+    /// factorise). See `solver::krylov`.
+    pub krylov_max_iterations: usize,
+    /// CG stops at the relative residual `clamp(krylov_forcing · ‖R‖/ref, krylov_tol,
+    /// 1e-3)`: an inexact Newton method (Eisenstat & Walker 1996) whose forcing term
+    /// shrinks with the Newton residual, so the quadratic rate is kept.
+    pub krylov_forcing: f64,
+    pub krylov_tol: f64,
 }
 
 impl Default for SolverSettings {
@@ -67,6 +77,10 @@ impl Default for SolverSettings {
             max_step: 0.01,
             threads: 1,
             method: Method::Cholesky,
+            // Off: measured slower than factorising on this machine (docs/performance.md).
+            krylov_max_iterations: 0,
+            krylov_forcing: 0.0,
+            krylov_tol: 1e-8,
         }
     }
 }
@@ -113,7 +127,10 @@ pub struct Timing {
     pub assembly_s: f64,
     pub contact_s: f64,
     pub factorization_s: f64,
+    /// Triangular solves, including those of CG.
     pub solve_s: f64,
+    /// CG iterations outside the triangular solves (matrix–vector products).
+    pub krylov_s: f64,
     pub total_s: f64,
 }
 
@@ -125,6 +142,11 @@ pub struct Counters {
     pub newton_iterations: usize,
     pub factorizations: usize,
     pub uzawa_rounds: usize,
+    /// Newton corrections solved by CG with an earlier factorisation.
+    pub reused_factorizations: usize,
+    /// CG iterations in all (each one matrix–vector product and one pair of
+    /// triangular solves).
+    pub krylov_iterations: usize,
 }
 
 /// When the run stops.
@@ -290,6 +312,54 @@ impl<'m> Simulation<'m> {
         self.r.iter().zip(&self.dofs.fixed).filter(|(_, &f)| !f).map(|(v, _)| v * v).sum::<f64>().sqrt()
     }
 
+    /// Try to solve `K du = rhs` (the constrained tangent in `self.k`) by CG
+    /// preconditioned with the last factorisation; on success `rhs` holds `du`.
+    /// `false` (no factorisation yet, reuse disabled, CG indefinite or too slow)
+    /// means the caller factorises.
+    fn solve_reusing_factor(&mut self, rhs: &mut Vec<f64>, newton_ratio: f64) -> bool {
+        let max_iterations = self.settings.krylov_max_iterations;
+        if max_iterations == 0 || !self.solver.is_factorized() {
+            return false;
+        }
+        let t0 = Instant::now();
+        let mut solve_s = 0.0;
+        let (pattern, k, solver) = (&self.assembler.pattern, &self.k, &mut self.solver);
+        let tol = if self.settings.krylov_forcing > 0.0 {
+            (self.settings.krylov_forcing * newton_ratio).clamp(self.settings.krylov_tol, 1e-3)
+        } else {
+            self.settings.krylov_tol
+        };
+        let result = krylov::pcg(
+            rhs,
+            tol,
+            max_iterations,
+            |v, out| pattern.matvec(k, v, out),
+            |z| {
+                let t = Instant::now();
+                let ok = solver.solve(z).is_ok();
+                solve_s += t.elapsed().as_secs_f64();
+                ok
+            },
+        );
+        self.timing.solve_s += solve_s;
+        self.timing.krylov_s += t0.elapsed().as_secs_f64() - solve_s;
+        if self.debug {
+            eprintln!("    cg: {result:?}", result = result.as_ref().map(|r| r.1));
+        }
+        match result {
+            Ok((x, its)) => {
+                *rhs = x;
+                self.counters.reused_factorizations += 1;
+                self.counters.krylov_iterations += its;
+                true
+            }
+            Err(_) => {
+                self.counters.krylov_iterations += max_iterations;
+                false
+            }
+        }
+    }
+
     /// Solve the equilibrium at dominant displacement `u_dom`, starting from `u`.
     /// Returns the converged displacement, Newton iterations and contact summary.
     fn solve_step(&mut self, mut u: Vec<f64>, u_dom: f64) -> Result<(Vec<f64>, usize, ContactSummary), StepFailure> {
@@ -341,13 +411,15 @@ impl<'m> Simulation<'m> {
                 // Newton correction.
                 let mut rhs: Vec<f64> = self.r.iter().map(|v| -v).collect();
                 apply_constraints(&self.assembler.pattern, &mut self.k, &mut rhs, &self.dofs.fixed);
-                let t0 = Instant::now();
-                self.solver.factorize(&self.k)?;
-                self.counters.factorizations += 1;
-                self.timing.factorization_s += t0.elapsed().as_secs_f64();
-                let t1 = Instant::now();
-                self.solver.solve(&mut rhs)?;
-                self.timing.solve_s += t1.elapsed().as_secs_f64();
+                if !self.solve_reusing_factor(&mut rhs, ratio) {
+                    let t0 = Instant::now();
+                    self.solver.factorize(&self.k)?;
+                    self.counters.factorizations += 1;
+                    self.timing.factorization_s += t0.elapsed().as_secs_f64();
+                    let t1 = Instant::now();
+                    self.solver.solve(&mut rhs)?;
+                    self.timing.solve_s += t1.elapsed().as_secs_f64();
+                }
                 iterations += 1;
                 // Line search on ‖R‖: full step unless the residual grows.
                 let mut s = 1.0;
@@ -574,6 +646,11 @@ impl<'m> Simulation<'m> {
             out[d % 3] += v;
         }
         out
+    }
+
+    /// Sizes of the linear system and its factor.
+    pub fn factor_stats(&self) -> super::linear::FactorStats {
+        self.solver.stats()
     }
 
     /// Cell averages at the current state, weighted by the reference volume of the

@@ -1,0 +1,153 @@
+//! Preconditioned conjugate gradients, for reusing an earlier factorisation.
+//!
+//! Newton's tangent changes little between iterations (and steps), so the Cholesky
+//! factor of an earlier tangent `K₀` is an excellent preconditioner for the current
+//! `K`: the preconditioned operator `K₀⁻¹ K` is the identity plus a small or
+//! low-rank perturbation (plastic zones, contact points changing state), and CG on
+//! it converges in a few iterations, each one matrix–vector product and one pair of
+//! triangular solves, far cheaper than a new factorisation.
+//!
+//! CG needs `K` and the preconditioner symmetric positive definite. The tangent is
+//! symmetric (the formulation is variational); if it is indefinite CG meets a
+//! non-positive curvature `pᵀKp ≤ 0` and reports it, and the caller factorises.
+//!
+//! Algorithm (Saad, *Iterative Methods for Sparse Linear Systems*, Alg. 9.1):
+//! `r = b − Kx, z = M⁻¹r, p = z`; repeat `α = rᵀz / pᵀKp, x += αp, r −= αKp`,
+//! stop when `‖r‖ ≤ tol ‖b‖`, else `z' = M⁻¹r, β = r'ᵀz' / rᵀz, p = z' + βp`.
+
+/// Why CG stopped without converging.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum KrylovFailure {
+    /// Not converged within the iteration limit; the relative residual reached.
+    MaxIterations { residual: f64 },
+    /// `pᵀKp ≤ 0`: the matrix (or the preconditioner) is not positive definite.
+    Indefinite,
+    /// The preconditioner failed or produced non-finite values.
+    Preconditioner,
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+/// Solve `K x = b` from `x = 0` by preconditioned CG: `matvec(v, out)` sets
+/// `out = K v`, `precondition(z)` replaces `z` by `M⁻¹ z`. Returns `x` and the
+/// number of iterations when `‖b − Kx‖ ≤ tol ‖b‖` within `max_iterations`.
+pub fn pcg(
+    b: &[f64],
+    tol: f64,
+    max_iterations: usize,
+    mut matvec: impl FnMut(&[f64], &mut [f64]),
+    mut precondition: impl FnMut(&mut [f64]) -> bool,
+) -> Result<(Vec<f64>, usize), KrylovFailure> {
+    let n = b.len();
+    let b_norm = dot(b, b).sqrt();
+    let mut x = vec![0.0; n];
+    if b_norm == 0.0 {
+        return Ok((x, 0));
+    }
+    let mut r = b.to_vec();
+    let mut z = r.clone();
+    if !precondition(&mut z) {
+        return Err(KrylovFailure::Preconditioner);
+    }
+    let mut p = z.clone();
+    let mut rz = dot(&r, &z);
+    let mut kp = vec![0.0; n];
+    for it in 1..=max_iterations {
+        matvec(&p, &mut kp);
+        let curvature = dot(&p, &kp);
+        let positive = |v: f64| v.partial_cmp(&0.0) == Some(std::cmp::Ordering::Greater);
+        if !positive(curvature) || !positive(rz) {
+            return Err(KrylovFailure::Indefinite);
+        }
+        let alpha = rz / curvature;
+        for i in 0..n {
+            x[i] += alpha * p[i];
+            r[i] -= alpha * kp[i];
+        }
+        let residual = dot(&r, &r).sqrt() / b_norm;
+        if residual <= tol {
+            return Ok((x, it));
+        }
+        if it == max_iterations {
+            return Err(KrylovFailure::MaxIterations { residual });
+        }
+        z.copy_from_slice(&r);
+        if !precondition(&mut z) {
+            return Err(KrylovFailure::Preconditioner);
+        }
+        let rz_new = dot(&r, &z);
+        let beta = rz_new / rz;
+        rz = rz_new;
+        for i in 0..n {
+            p[i] = z[i] + beta * p[i];
+        }
+    }
+    Err(KrylovFailure::MaxIterations { residual: f64::NAN })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A 1D Laplacian with a diagonal shift: SPD, condition number ~ 400.
+    fn laplacian(v: &[f64], out: &mut [f64], shift: f64) {
+        let n = v.len();
+        for i in 0..n {
+            let left = if i > 0 { v[i - 1] } else { 0.0 };
+            let right = if i + 1 < n { v[i + 1] } else { 0.0 };
+            out[i] = (2.0 + shift) * v[i] - left - right;
+        }
+    }
+
+    #[test]
+    fn unpreconditioned_cg_solves_an_spd_system_in_at_most_n_iterations() {
+        let n = 40;
+        let b: Vec<f64> = (0..n).map(|i| (i as f64 * 0.3).sin()).collect();
+        let (x, its) = pcg(&b, 1e-12, n, |v, o| laplacian(v, o, 0.01), |_| true).unwrap();
+        assert!(its <= n);
+        let mut kx = vec![0.0; n];
+        laplacian(&x, &mut kx, 0.01);
+        let err: f64 = kx.iter().zip(&b).map(|(a, c)| (a - c).abs()).fold(0.0, f64::max);
+        assert!(err < 1e-10, "{err}");
+    }
+
+    #[test]
+    fn an_exact_preconditioner_converges_in_one_iteration() {
+        // M = K (a tridiagonal solve by the Thomas algorithm).
+        let n = 30;
+        let shift = 0.5;
+        let solve = |z: &mut [f64]| {
+            let (mut c, mut d) = (vec![0.0; n], z.to_vec());
+            let diag = 2.0 + shift;
+            c[0] = -1.0 / diag;
+            d[0] /= diag;
+            for i in 1..n {
+                let m = diag + c[i - 1];
+                c[i] = -1.0 / m;
+                d[i] = (d[i] + d[i - 1]) / m;
+            }
+            for i in (0..n - 1).rev() {
+                d[i] -= c[i] * d[i + 1];
+            }
+            z.copy_from_slice(&d);
+            true
+        };
+        let b: Vec<f64> = (0..n).map(|i| 1.0 + i as f64).collect();
+        let (_, its) = pcg(&b, 1e-10, 5, |v, o| laplacian(v, o, shift), solve).unwrap();
+        assert_eq!(its, 1);
+    }
+
+    #[test]
+    fn indefinite_matrices_and_the_iteration_limit_are_reported() {
+        let b = vec![1.0, -1.0, 0.5];
+        let negative = |v: &[f64], o: &mut [f64]| o.iter_mut().zip(v).for_each(|(o, v)| *o = -v);
+        assert_eq!(pcg(&b, 1e-10, 10, negative, |_| true), Err(KrylovFailure::Indefinite));
+        let b: Vec<f64> = (0..50).map(|i| (i as f64).cos()).collect();
+        assert!(matches!(
+            pcg(&b, 1e-14, 2, |v, o| laplacian(v, o, 0.0), |_| true),
+            Err(KrylovFailure::MaxIterations { .. })
+        ));
+    }
+}
