@@ -8,7 +8,7 @@ use std::str::FromStr;
 use crate::material::{Hardening, IsotropicElastic, J2Hencky};
 
 /// A loading ratio `a:b:c` of the x:y:z punch rates.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct LoadRatio {
     pub r: [f64; 3],
 }
@@ -103,7 +103,7 @@ impl FromStr for LoadRatio {
 }
 
 /// Material and particle parameters (MPa, mm).
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct MaterialParams {
     pub name: String,
     /// Young's modulus E (MPa).

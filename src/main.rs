@@ -83,6 +83,14 @@ struct RunArgs {
     /// preconditioner before factorising anew (0: factorise every iteration).
     #[arg(long, default_value_t = triaxfem::solver::stepper::SolverSettings::default().krylov_max_iterations)]
     krylov_iterations: usize,
+    /// Write DIR/checkpoint.bin every N converged steps (0: only when the run
+    /// ends incomplete); `--resume DIR` continues from it.
+    #[arg(long, default_value_t = 10)]
+    checkpoint_every: usize,
+    /// Continue the interrupted run in DIR from its checkpoint.bin (its inputs are
+    /// taken from the checkpoint; --threads and --quiet still apply).
+    #[arg(long, conflicts_with = "ratio")]
+    resume: Option<std::path::PathBuf>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -323,6 +331,7 @@ fn main() -> ExitCode {
         Some(Command::Material { path, strain, steps, material, out }) => {
             material_path(path, strain, steps, &material, out.as_deref())
         }
+        None if cli.run.resume.is_some() => resume(&cli.run),
         None => match build_configs(&cli.run) {
             Err(e) => Err((EXIT_INPUT, e)),
             Ok(configs) => run_cases(configs),
@@ -378,6 +387,7 @@ fn build_config(a: &RunArgs, ratio: LoadRatio, out: Option<std::path::PathBuf>) 
         vtk: a.vtk.parse()?,
         plots: true,
         krylov_iterations: a.krylov_iterations,
+        checkpoint_every: a.checkpoint_every,
     };
     config.validate().map_err(|e| e.to_string())?;
     Ok(config)
@@ -420,7 +430,23 @@ fn run_cases(mut configs: Vec<RunConfig>) -> Result<(), (u8, String)> {
     }
 }
 
+/// `--resume DIR`: the run's own inputs from its checkpoint, this invocation's
+/// threads and verbosity.
+fn resume(a: &RunArgs) -> Result<(), (u8, String)> {
+    let dir = a.resume.as_deref().expect("checked by the caller");
+    let (mut config, state) = triaxfem::run::resume_point(dir).map_err(|e| (EXIT_INPUT, e.to_string()))?;
+    config.threads = a.threads.unwrap_or_else(cores).max(1);
+    config.quiet = a.quiet;
+    install_interrupt_handler();
+    let _ = rayon::ThreadPoolBuilder::new().num_threads(config.threads).build_global();
+    run_case_from(config, Some(state))
+}
+
 fn run_case(config: RunConfig) -> Result<(), (u8, String)> {
+    run_case_from(config, None)
+}
+
+fn run_case_from(config: RunConfig, state: Option<triaxfem::solver::stepper::Checkpoint>) -> Result<(), (u8, String)> {
     let quiet = config.quiet;
     let banner = format!(
         "triaxfem: ratio {} ({}), material {}, mesh {}, until D = {}{} → {}",
@@ -433,7 +459,7 @@ fn run_case(config: RunConfig) -> Result<(), (u8, String)> {
         config.out.display()
     );
     let mut progress = progress::Progress::new(quiet, banner);
-    let result = execute(&config, |sim, rec, fraction| {
+    let result = triaxfem::run::execute_from(&config, state, |sim, rec, fraction| {
         progress.step(sim, rec, fraction);
         !INTERRUPTED.load(std::sync::atomic::Ordering::SeqCst)
     });
@@ -441,7 +467,11 @@ fn run_case(config: RunConfig) -> Result<(), (u8, String)> {
     match result {
         Err(e) => {
             let code = match e {
-                RunError::Input(_) | RunError::Mesh(_) | RunError::Output { .. } => EXIT_INPUT,
+                RunError::Input(_)
+                | RunError::Mesh(_)
+                | RunError::Output { .. }
+                | RunError::Checkpoint(_)
+                | RunError::Resume { .. } => EXIT_INPUT,
                 RunError::Solver(_) | RunError::Plot(_) => 1,
             };
             Err((code, e.to_string()))
@@ -501,6 +531,7 @@ fn bench(
             vtk: triaxfem::output::vtk::VtkOutput::Final,
             plots: true,
             krylov_iterations,
+            checkpoint_every: 0,
         };
         eprintln!("bench: {ratio} on {mesh} ...");
         let t0 = Instant::now();

@@ -7,15 +7,18 @@ use std::path::{Path, PathBuf};
 
 use crate::config::{InputError, LoadRatio, MaterialParams};
 use crate::mesh::{Mesh, MeshError};
+use crate::output::checkpoint::{self, CheckpointError};
 use crate::output::plot::{plot_runs, PlotError, RunData};
 use crate::output::vtk::{FieldSeries, VtkOutput};
 use crate::output::{history_csv, write_atomic};
 use crate::solver::finite::Element;
 use crate::solver::linear::{FactorStats, LinearError};
-use crate::solver::stepper::{Counters, Outcome, Simulation, SolverSettings, StepRecord, StopCriteria, Timing};
+use crate::solver::stepper::{
+    Checkpoint, Counters, Outcome, Simulation, SolverSettings, StepRecord, StopCriteria, Timing,
+};
 
 /// Everything a run needs, validated.
-#[derive(Debug, Clone, serde::Serialize)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct RunConfig {
     pub ratio: LoadRatio,
     pub material: MaterialParams,
@@ -38,6 +41,9 @@ pub struct RunConfig {
     /// CG iterations allowed with an earlier factorisation before factorising anew
     /// (0: factorise at every Newton iteration).
     pub krylov_iterations: usize,
+    /// Write `checkpoint.bin` every N converged steps (0: only when the run ends
+    /// incomplete).
+    pub checkpoint_every: usize,
 }
 
 impl RunConfig {
@@ -101,6 +107,10 @@ pub enum RunError {
     Solver(#[from] LinearError),
     #[error(transparent)]
     Plot(#[from] PlotError),
+    #[error(transparent)]
+    Checkpoint(#[from] CheckpointError),
+    #[error("checkpoint {}: {why}", path.display())]
+    Resume { path: PathBuf, why: String },
 }
 
 /// What a run produced.
@@ -126,7 +136,8 @@ fn output_error(path: &Path) -> impl Fn(std::io::Error) -> RunError + '_ {
 }
 
 /// Prepare the output directory and prove it writable before any work is done.
-pub fn prepare_out(out: &Path) -> Result<(), RunError> {
+/// A resumed run keeps its field snapshots.
+pub fn prepare_out(out: &Path, resuming: bool) -> Result<(), RunError> {
     std::fs::create_dir_all(out).map_err(output_error(out))?;
     let probe = out.join(".triaxfem-write-test");
     std::fs::write(&probe, b"").map_err(output_error(out))?;
@@ -135,6 +146,9 @@ pub fn prepare_out(out: &Path) -> Result<(), RunError> {
     // fields for its snapshots.
     for stale in ["summary.json", "fields.pvd"] {
         remove_if_present(&out.join(stale)).map_err(output_error(out))?;
+    }
+    if resuming {
+        return Ok(());
     }
     if let Ok(entries) = std::fs::read_dir(out.join("fields")) {
         for entry in entries.flatten() {
@@ -160,10 +174,35 @@ fn remove_if_present(path: &Path) -> std::io::Result<()> {
 /// strain towards the stop target), for progress; it may return `false` to stop.
 pub fn execute(
     config: &RunConfig,
+    on_step: impl FnMut(&Simulation, &StepRecord, f64) -> bool,
+) -> Result<RunResult, RunError> {
+    execute_from(config, None, on_step)
+}
+
+/// The checkpoint of the run in `dir` and the configuration it was run with
+/// (its output directory set to `dir`).
+pub fn resume_point(dir: &Path) -> Result<(RunConfig, Checkpoint), RunError> {
+    let path = dir.join("checkpoint.bin");
+    let (header, state) = checkpoint::read(&path)?;
+    let bad = |why: String| RunError::Resume { path: path.clone(), why };
+    let mut config: RunConfig =
+        serde_json::from_value(header["config"].clone()).map_err(|e| bad(format!("header: {e}")))?;
+    config.out = dir.to_path_buf();
+    let mesh = load_mesh(&config.mesh, config.material.radius)?;
+    if header["mesh_fnv1a64"] != mesh.hash.as_str() {
+        return Err(bad(format!("mesh {} has changed since the checkpoint", config.mesh)));
+    }
+    Ok((config, state))
+}
+
+/// [`execute`], continuing from `resume` when given (see [`resume_point`]).
+pub fn execute_from(
+    config: &RunConfig,
+    resume: Option<Checkpoint>,
     mut on_step: impl FnMut(&Simulation, &StepRecord, f64) -> bool,
 ) -> Result<RunResult, RunError> {
     config.validate()?;
-    prepare_out(&config.out)?;
+    prepare_out(&config.out, resume.is_some())?;
     let mesh = load_mesh(&config.mesh, config.material.radius)?;
     let settings = SolverSettings {
         element: config.element,
@@ -172,6 +211,12 @@ pub fn execute(
         ..Default::default()
     };
     let mut sim = Simulation::new(&mesh, config.material.model(), config.ratio.clone(), config.unconfined, settings)?;
+    let resuming = resume.is_some();
+    if let Some(state) = resume {
+        sim.restore(state).map_err(|why| RunError::Resume { path: config.out.join("checkpoint.bin"), why })?;
+    }
+    let checkpoint_path = config.out.join("checkpoint.bin");
+    let header = serde_json::json!({ "config": config, "mesh_fnv1a64": mesh.hash });
     let stop = StopCriteria {
         relative_density: config.until_density,
         dominant_strain: config.max_strain,
@@ -183,6 +228,7 @@ pub fn execute(
     let history_path = out.join("history.csv");
     let mut fields = match config.vtk {
         VtkOutput::Off => None,
+        _ if resuming => Some(FieldSeries::resume(out, &sim.history, sim.radius()).map_err(output_error(out))?),
         _ => Some(FieldSeries::new(out).map_err(output_error(out))?),
     };
     let mut write_err: Option<std::io::Error> = None;
@@ -192,6 +238,12 @@ pub fn execute(
                 (Some(series), VtkOutput::Every(n)) if rec.step % n == 0 => series.write(sim, rec.step),
                 _ => Ok(()),
             }
+        });
+        let written = written.and_then(|_| match config.checkpoint_every {
+            n if n > 0 && rec.step % n == 0 => {
+                write_atomic(&checkpoint_path, &checkpoint::encode(&header, &sim.checkpoint()))
+            }
+            _ => Ok(()),
         });
         if let Err(e) = written {
             write_err = Some(e);
@@ -203,6 +255,16 @@ pub fn execute(
         return Err(output_error(out)(e));
     }
     write_atomic(&history_path, history_csv(&sim.history).as_bytes()).map_err(output_error(out))?;
+    // An incomplete run (interrupted, or stopped by a numerical failure) can be
+    // resumed from its last converged step; a complete one needs no checkpoint.
+    match &outcome {
+        Outcome::Incomplete { .. } if !sim.history.is_empty() => {
+            write_atomic(&checkpoint_path, &checkpoint::encode(&header, &sim.checkpoint()))
+                .map_err(output_error(out))?
+        }
+        Outcome::Completed { .. } => remove_if_present(&checkpoint_path).map_err(output_error(out))?,
+        _ => {}
+    }
     if let (Some(series), Some(last)) = (&mut fields, sim.history.last()) {
         if series.last_step != Some(last.step) {
             series.write(&sim, last.step).map_err(output_error(out))?;

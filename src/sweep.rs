@@ -270,6 +270,7 @@ impl Study {
                             quiet: true,
                             vtk,
                             plots: true,
+                            checkpoint_every: 0,
                             krylov_iterations: crate::solver::stepper::SolverSettings::default().krylov_max_iterations,
                         };
                         config.validate().map_err(|source| StudyError::Case { case: name.clone(), source })?;

@@ -231,5 +231,66 @@ fn interrupt_keeps_the_history_and_marks_the_run_incomplete() {
     let rows = std::fs::read_to_string(&history).unwrap().lines().count() - 1;
     assert_eq!(summary["counters"]["load_steps"].as_u64().unwrap() as usize, rows);
     assert!(rows >= 2 && (summary["final"]["relative_density"].as_f64().unwrap()) < 0.95);
+    assert!(out.join("checkpoint.bin").exists(), "an interrupted run leaves a checkpoint to resume from");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Requirement (issue 9): a run killed outright (SIGKILL, no chance to clean up)
+/// resumes from its last checkpoint with `--resume DIR` and produces the same
+/// `history.csv`, byte for byte, as a run that was never interrupted; the field
+/// series written before the kill is kept, and the finished run has no checkpoint.
+#[test]
+fn a_killed_run_resumes_to_the_same_history() {
+    let dir = temp_dir("cli-resume");
+    let args = ["--ratio", "5:5:2", "--mesh", "coarse", "--max-strain", "0.03", "--vtk", "every=3", "--quiet"];
+    let whole = dir.join("whole").display().to_string();
+    let mut full: Vec<&str> = args.to_vec();
+    full.extend(["--out", &whole]);
+    let (code, _, stderr) = triaxfem(&full);
+    assert_eq!(code, 0, "{stderr}");
+
+    let killed = dir.join("killed");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_triaxfem"))
+        .args(args)
+        .args(["--checkpoint-every", "2", "--threads", "1", "--out"])
+        .arg(&killed)
+        .spawn()
+        .unwrap();
+    let rows =
+        || std::fs::read_to_string(killed.join("history.csv")).map_or(0, |h| h.lines().count().saturating_sub(1));
+    let t0 = std::time::Instant::now();
+    while !(killed.join("checkpoint.bin").exists() && rows() >= 5) {
+        assert!(t0.elapsed().as_secs() < 120, "the run did not reach step 5");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(!killed.join("summary.json").exists());
+    let k = killed.display().to_string();
+    let (code, _, stderr) = triaxfem(&["--resume", &k, "--quiet"]);
+    assert_eq!(code, 0, "{stderr}");
+    let a = std::fs::read_to_string(dir.join("whole/history.csv")).unwrap();
+    let b = std::fs::read_to_string(killed.join("history.csv")).unwrap();
+    assert_eq!(a, b, "resumed history differs");
+    assert_eq!(
+        std::fs::read_to_string(dir.join("whole/fields.pvd")).unwrap(),
+        std::fs::read_to_string(killed.join("fields.pvd")).unwrap()
+    );
+    assert!(!killed.join("checkpoint.bin").exists(), "a complete run keeps no checkpoint");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(killed.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["completed"], true);
+
+    // Nothing to resume, or a damaged checkpoint: one line, exit 2.
+    let (code, _, stderr) = triaxfem(&["--resume", &k]);
+    assert_eq!(code, 2);
+    assert!(stderr.starts_with(&format!("error: checkpoint {k}/checkpoint.bin: cannot read:")), "{stderr}");
+    std::fs::write(killed.join("checkpoint.bin"), b"TRIAXFEM-CHECKPOINT-1\n\x05").unwrap();
+    let (code, _, stderr) = triaxfem(&["--resume", &k]);
+    assert_eq!(code, 2);
+    assert_eq!(stderr.trim(), format!("error: checkpoint {k}/checkpoint.bin: truncated"));
+    std::fs::write(killed.join("checkpoint.bin"), b"solid cube").unwrap();
+    let (_, _, stderr) = triaxfem(&["--resume", &k]);
+    assert_eq!(stderr.trim(), format!("error: checkpoint {k}/checkpoint.bin: not a triaxfem checkpoint (bad magic)"));
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -33,6 +33,7 @@ fn small_run(out: &Path, vtk: VtkOutput) -> RunConfig {
         quiet: true,
         vtk,
         plots: true,
+        checkpoint_every: 0,
         krylov_iterations: SolverSettings::default().krylov_max_iterations,
     }
 }

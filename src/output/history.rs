@@ -114,23 +114,7 @@ pub fn read_history(path: &Path) -> Result<Vec<StepRecord>, HistoryError> {
                 value: raw.to_string(),
             })?;
         }
-        let triple = |k: usize| [v[k], v[k + 1], v[k + 2]];
-        records.push(StepRecord {
-            step: v[0] as usize,
-            displacement: triple(1),
-            strain: triple(4),
-            force: triple(7),
-            area: triple(10),
-            mean_pressure: triple(13),
-            nominal_pressure: triple(16),
-            cell_volume: v[19],
-            relative_density: v[20],
-            volumetric_constraint: v[21],
-            particle_volume: v[22],
-            max_penetration: v[23],
-            newton_iterations: v[24] as usize,
-            max_eqps: v[25],
-        });
+        records.push(StepRecord::from_values(&v));
     }
     if records.is_empty() {
         return Err(HistoryError::NoRows { path: path.into() });

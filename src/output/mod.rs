@@ -5,6 +5,7 @@
 use std::io::Write;
 use std::path::Path;
 
+pub mod checkpoint;
 pub mod history;
 pub mod plot;
 pub mod vtk;

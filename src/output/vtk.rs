@@ -25,7 +25,7 @@ use crate::mesh::{CellKind, Mesh};
 use crate::solver::stepper::Simulation;
 
 /// When fields are written.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum VtkOutput {
     Off,
@@ -69,6 +69,26 @@ impl FieldSeries {
     pub fn new(run_dir: &Path) -> std::io::Result<Self> {
         std::fs::create_dir_all(run_dir.join("fields"))?;
         Ok(FieldSeries { dir: run_dir.to_path_buf(), entries: Vec::new(), last_step: None })
+    }
+
+    /// The series of a resumed run: the snapshots of `history`'s steps already in
+    /// `run_dir/fields/` (written before the interruption) are kept.
+    pub fn resume(
+        run_dir: &Path,
+        history: &[crate::solver::stepper::StepRecord],
+        radius: f64,
+    ) -> std::io::Result<Self> {
+        let mut series = FieldSeries::new(run_dir)?;
+        for rec in history {
+            let volume = format!("fields/volume_{:04}.vtu", rec.step);
+            let surface = format!("fields/surface_{:04}.vtu", rec.step);
+            if run_dir.join(&volume).exists() && run_dir.join(&surface).exists() {
+                let dominant = rec.displacement.iter().cloned().fold(0.0, f64::max) / radius;
+                series.entries.push((dominant, volume, surface));
+                series.last_step = Some(rec.step);
+            }
+        }
+        Ok(series)
     }
 
     /// Write the snapshot of converged step `step` and update `fields.pvd`.

@@ -18,7 +18,7 @@ use std::time::Instant;
 
 use crate::config::LoadRatio;
 use crate::contact::{ContactLoad, ContactSummary, ContactSurface, Punches};
-use crate::material::{J2Hencky, MaterialFailure};
+use crate::material::{J2Hencky, MaterialFailure, PointState};
 use crate::mesh::Mesh;
 
 use super::assembly::{apply_constraints, Assembler};
@@ -101,7 +101,7 @@ pub enum StepFailure {
 }
 
 /// Whole-particle measures of one converged step (definitions: spec §4).
-#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
 pub struct StepRecord {
     pub step: usize,
     pub displacement: [f64; 3],
@@ -120,6 +120,54 @@ pub struct StepRecord {
     pub max_eqps: f64,
 }
 
+impl StepRecord {
+    /// Number of values of a record, in the order of `history.csv`'s columns.
+    pub const LEN: usize = 26;
+
+    /// The values in `history.csv` column order (counts as exact floats).
+    pub fn to_values(&self) -> [f64; Self::LEN] {
+        let mut v = [0.0; Self::LEN];
+        v[0] = self.step as f64;
+        for (k, a) in [self.displacement, self.strain, self.force, self.area, self.mean_pressure, self.nominal_pressure]
+            .iter()
+            .enumerate()
+        {
+            v[1 + 3 * k..4 + 3 * k].copy_from_slice(a);
+        }
+        v[19..].copy_from_slice(&[
+            self.cell_volume,
+            self.relative_density,
+            self.volumetric_constraint,
+            self.particle_volume,
+            self.max_penetration,
+            self.newton_iterations as f64,
+            self.max_eqps,
+        ]);
+        v
+    }
+
+    /// The inverse of [`StepRecord::to_values`].
+    pub fn from_values(v: &[f64; Self::LEN]) -> Self {
+        let t = |k: usize| [v[k], v[k + 1], v[k + 2]];
+        StepRecord {
+            step: v[0] as usize,
+            displacement: t(1),
+            strain: t(4),
+            force: t(7),
+            area: t(10),
+            mean_pressure: t(13),
+            nominal_pressure: t(16),
+            cell_volume: v[19],
+            relative_density: v[20],
+            volumetric_constraint: v[21],
+            particle_volume: v[22],
+            max_penetration: v[23],
+            newton_iterations: v[24] as usize,
+            max_eqps: v[25],
+        }
+    }
+}
+
 /// Wall-clock time spent per phase (s).
 #[derive(Debug, Clone, Copy, Default, serde::Serialize)]
 pub struct Timing {
@@ -135,7 +183,7 @@ pub struct Timing {
 }
 
 /// Counters of the run.
-#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
 pub struct Counters {
     pub load_steps: usize,
     pub cutbacks: usize,
@@ -167,6 +215,24 @@ pub enum Outcome {
     Incomplete { reason: String },
 }
 
+/// Everything a run needs to continue exactly where it stopped after a converged
+/// step: restoring it into a fresh simulation of the same inputs and running on
+/// gives bit-identical results to a run that never stopped (with factorisation
+/// reuse off: a reused factor is not part of the state).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Checkpoint {
+    pub u: Vec<f64>,
+    pub prev_u: Option<Vec<f64>>,
+    pub u_dom: f64,
+    /// Committed state of every material point.
+    pub committed: Vec<PointState>,
+    pub multipliers: Vec<[f64; 3]>,
+    pub history: Vec<StepRecord>,
+    pub counters: Counters,
+    pub step_size: f64,
+    pub last_increment: f64,
+}
+
 /// The full state of a simulation of one particle under one loading ratio.
 pub struct Simulation<'m> {
     pub mesh: &'m Mesh,
@@ -193,6 +259,10 @@ pub struct Simulation<'m> {
     k: Vec<f64>,
     r: Vec<f64>,
     prev_u: Option<Vec<f64>>,
+    /// Load increment for the next step and the last converged increment (the
+    /// predictor's scale); `None` before the first step.
+    step_size: Option<f64>,
+    last_increment: f64,
     /// Residual ratios `‖R‖ / ref` of every Newton iteration of the last step.
     pub newton_trace: Vec<f64>,
     /// Print every Newton iteration (`TRIAXFEM_DEBUG` set when the simulation was built).
@@ -253,6 +323,8 @@ impl<'m> Simulation<'m> {
             k: vec![0.0; nnz],
             r: vec![0.0; n],
             prev_u: None,
+            step_size: None,
+            last_increment: 0.0,
             newton_trace: Vec::new(),
             debug: std::env::var_os("TRIAXFEM_DEBUG").is_some(),
         })
@@ -528,8 +600,8 @@ impl<'m> Simulation<'m> {
         let t0 = Instant::now();
         let r = self.radius();
         let (target, target_reason) = self.target_strain(stop);
-        let mut step = initial_step.min(self.settings.max_step);
-        let mut last_increment = 0.0;
+        let mut step = self.step_size.unwrap_or(initial_step).min(self.settings.max_step);
+        let mut last_increment = self.last_increment;
         let outcome = loop {
             if self.history.len() >= stop.max_steps {
                 break Outcome::Incomplete { reason: format!("reached the step limit ({})", stop.max_steps) };
@@ -568,6 +640,9 @@ impl<'m> Simulation<'m> {
                     if iterations <= 4 {
                         step = (step * 1.5).min(self.settings.max_step);
                     }
+                    // What a checkpoint written by `on_step` must carry on with.
+                    self.step_size = Some(step);
+                    self.last_increment = last_increment;
                     if !on_step(self, &rec) {
                         break Outcome::Incomplete { reason: "interrupted".to_string() };
                     }
@@ -585,6 +660,7 @@ impl<'m> Simulation<'m> {
                         p.trial = p.committed;
                     }
                     step *= 0.5;
+                    self.step_size = Some(step);
                     if step < self.settings.min_step {
                         break Outcome::Incomplete {
                             reason: format!(
@@ -646,6 +722,43 @@ impl<'m> Simulation<'m> {
             out[d % 3] += v;
         }
         out
+    }
+
+    /// The state after the last converged step.
+    pub fn checkpoint(&self) -> Checkpoint {
+        Checkpoint {
+            u: self.u.clone(),
+            prev_u: self.prev_u.clone(),
+            u_dom: self.u_dom,
+            committed: self.points.iter().map(|p| p.committed).collect(),
+            multipliers: self.multipliers.clone(),
+            history: self.history.clone(),
+            counters: self.counters,
+            step_size: self.step_size.unwrap_or(0.0),
+            last_increment: self.last_increment,
+        }
+    }
+
+    /// Continue from `c` (taken from a simulation of the same mesh and inputs).
+    pub fn restore(&mut self, c: Checkpoint) -> Result<(), String> {
+        let sizes = (self.u.len(), self.points.len(), self.multipliers.len());
+        let got = (c.u.len(), c.committed.len(), c.multipliers.len());
+        if sizes != got || c.prev_u.as_ref().is_some_and(|p| p.len() != self.u.len()) {
+            return Err(format!("sizes (DOFs, points, contact points) {got:?} do not match this mesh's {sizes:?}"));
+        }
+        for (p, s) in self.points.iter_mut().zip(&c.committed) {
+            p.committed = *s;
+            p.trial = *s;
+        }
+        self.u = c.u;
+        self.prev_u = c.prev_u;
+        self.u_dom = c.u_dom;
+        self.multipliers = c.multipliers;
+        self.history = c.history;
+        self.counters = c.counters;
+        self.step_size = (c.step_size > 0.0).then_some(c.step_size);
+        self.last_increment = c.last_increment;
+        Ok(())
     }
 
     /// Sizes of the linear system and its factor.

@@ -1,0 +1,229 @@
+//! `checkpoint.bin`: the state of a run after a converged step, so `--resume DIR`
+//! continues it with bit-identical results.
+//!
+//! Layout (little-endian): the magic line `TRIAXFEM-CHECKPOINT-1\n`; a `u64` length
+//! and that many bytes of JSON header (the run's inputs and the mesh hash); then
+//! the state as `u64` counts followed by raw `f64` values, in the order of
+//! [`encode`]. Raw bits, not decimal text, so the restored state is exact.
+
+use std::path::{Path, PathBuf};
+
+use crate::material::PointState;
+use crate::solver::stepper::{Checkpoint, Counters, StepRecord};
+
+const MAGIC: &[u8] = b"TRIAXFEM-CHECKPOINT-1\n";
+
+/// A checkpoint file that cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum CheckpointError {
+    #[error("checkpoint {}: cannot read: {source}", path.display())]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("checkpoint {}: {why}", path.display())]
+    Format { path: PathBuf, why: String },
+}
+
+struct Writer(Vec<u8>);
+
+impl Writer {
+    fn u64(&mut self, v: u64) {
+        self.0.extend_from_slice(&v.to_le_bytes());
+    }
+    fn f64(&mut self, v: f64) {
+        self.0.extend_from_slice(&v.to_le_bytes());
+    }
+    fn f64s(&mut self, v: &[f64]) {
+        self.u64(v.len() as u64);
+        v.iter().for_each(|&x| self.f64(x));
+    }
+}
+
+struct Reader<'a> {
+    bytes: &'a [u8],
+    at: usize,
+}
+
+impl Reader<'_> {
+    fn take(&mut self, n: usize) -> Result<&[u8], String> {
+        let end = self.at.checked_add(n).filter(|&e| e <= self.bytes.len()).ok_or("truncated")?;
+        let s = &self.bytes[self.at..end];
+        self.at = end;
+        Ok(s)
+    }
+    fn u64(&mut self) -> Result<u64, String> {
+        Ok(u64::from_le_bytes(self.take(8)?.try_into().expect("8 bytes")))
+    }
+    fn f64(&mut self) -> Result<f64, String> {
+        Ok(f64::from_le_bytes(self.take(8)?.try_into().expect("8 bytes")))
+    }
+    /// A count, bounded by what the rest of the file can hold (`item` bytes each).
+    fn count(&mut self, item: usize) -> Result<usize, String> {
+        let n = self.u64()?;
+        let left = (self.bytes.len() - self.at) as u64;
+        if n > left / item.max(1) as u64 {
+            return Err(format!("count {n} is larger than the rest of the file can hold"));
+        }
+        Ok(n as usize)
+    }
+    fn f64s(&mut self) -> Result<Vec<f64>, String> {
+        let n = self.count(8)?;
+        (0..n).map(|_| self.f64()).collect()
+    }
+}
+
+const RECORD_LEN: usize = StepRecord::LEN;
+
+fn counter_values(c: &Counters) -> [u64; 7] {
+    [
+        c.load_steps,
+        c.cutbacks,
+        c.newton_iterations,
+        c.factorizations,
+        c.uzawa_rounds,
+        c.reused_factorizations,
+        c.krylov_iterations,
+    ]
+    .map(|v| v as u64)
+}
+
+/// The bytes of a checkpoint with JSON `header`.
+pub fn encode(header: &serde_json::Value, c: &Checkpoint) -> Vec<u8> {
+    let mut w = Writer(MAGIC.to_vec());
+    let h = serde_json::to_vec(header).expect("serialisable");
+    w.u64(h.len() as u64);
+    w.0.extend_from_slice(&h);
+    w.f64s(&c.u);
+    match &c.prev_u {
+        Some(p) => {
+            w.u64(1);
+            w.f64s(p);
+        }
+        None => w.u64(0),
+    }
+    w.f64(c.u_dom);
+    let points: Vec<f64> = c.committed.iter().flat_map(|p| p.cp_inv.iter().cloned().chain([p.eqps])).collect();
+    w.f64s(&points);
+    let multipliers: Vec<f64> = c.multipliers.iter().flatten().cloned().collect();
+    w.f64s(&multipliers);
+    let history: Vec<f64> = c.history.iter().flat_map(|r| r.to_values()).collect();
+    w.f64s(&history);
+    counter_values(&c.counters).iter().for_each(|&v| w.u64(v));
+    w.f64(c.step_size);
+    w.f64(c.last_increment);
+    w.0
+}
+
+/// Read a checkpoint: its JSON header and state.
+pub fn read(path: &Path) -> Result<(serde_json::Value, Checkpoint), CheckpointError> {
+    let bytes = std::fs::read(path).map_err(|source| CheckpointError::Io { path: path.into(), source })?;
+    decode(&bytes).map_err(|why| CheckpointError::Format { path: path.into(), why })
+}
+
+fn decode(bytes: &[u8]) -> Result<(serde_json::Value, Checkpoint), String> {
+    if !bytes.starts_with(MAGIC) {
+        return Err("not a triaxfem checkpoint (bad magic)".into());
+    }
+    let mut r = Reader { bytes, at: MAGIC.len() };
+    let n = r.count(1)?;
+    let header: serde_json::Value =
+        serde_json::from_slice(r.take(n)?).map_err(|e| format!("header is not JSON: {e}"))?;
+    let u = r.f64s()?;
+    let prev_u = match r.u64()? {
+        0 => None,
+        1 => Some(r.f64s()?),
+        other => return Err(format!("bad predictor flag {other}")),
+    };
+    let u_dom = r.f64()?;
+    let points = r.f64s()?;
+    let multipliers = r.f64s()?;
+    let history = r.f64s()?;
+    if points.len() % 10 != 0 || multipliers.len() % 3 != 0 || history.len() % RECORD_LEN != 0 {
+        return Err("inconsistent array lengths".into());
+    }
+    let committed = points
+        .chunks(10)
+        .map(|p| PointState { cp_inv: nalgebra::Matrix3::from_column_slice(&p[..9]), eqps: p[9] })
+        .collect();
+    let mut c = [0u64; 7];
+    for v in &mut c {
+        *v = r.u64()?;
+    }
+    let counters = Counters {
+        load_steps: c[0] as usize,
+        cutbacks: c[1] as usize,
+        newton_iterations: c[2] as usize,
+        factorizations: c[3] as usize,
+        uzawa_rounds: c[4] as usize,
+        reused_factorizations: c[5] as usize,
+        krylov_iterations: c[6] as usize,
+    };
+    let step_size = r.f64()?;
+    let last_increment = r.f64()?;
+    if r.at != bytes.len() {
+        return Err("trailing bytes".into());
+    }
+    Ok((
+        header,
+        Checkpoint {
+            u,
+            prev_u,
+            u_dom,
+            committed,
+            multipliers: multipliers.chunks(3).map(|m| [m[0], m[1], m[2]]).collect(),
+            history: history
+                .chunks(RECORD_LEN)
+                .map(|v| StepRecord::from_values(v.try_into().expect("a record")))
+                .collect(),
+            counters,
+            step_size,
+            last_increment,
+        },
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample() -> Checkpoint {
+        let mut rec = StepRecord { step: 3, newton_iterations: 7, max_eqps: 0.125, ..Default::default() };
+        rec.force = [1.0 / 3.0, 2.0, f64::MIN_POSITIVE];
+        Checkpoint {
+            u: vec![0.1, -0.2, 1e-300],
+            prev_u: Some(vec![0.0, 1.0, 2.0]),
+            u_dom: 0.0123,
+            committed: vec![PointState {
+                cp_inv: nalgebra::Matrix3::new(1., 2., 3., 4., 5., 6., 7., 8., 9.),
+                eqps: 0.5,
+            }],
+            multipliers: vec![[1.0, 2.0, 3.0]],
+            history: vec![rec, rec],
+            counters: Counters { load_steps: 2, cutbacks: 1, ..Default::default() },
+            step_size: 0.004,
+            last_increment: 0.0031,
+        }
+    }
+
+    #[test]
+    fn checkpoints_round_trip_exactly() {
+        let header = serde_json::json!({"ratio": "5:5:2"});
+        let bytes = encode(&header, &sample());
+        let (h, c) = decode(&bytes).unwrap();
+        assert_eq!(h, header);
+        assert_eq!(c, sample());
+    }
+
+    #[test]
+    fn damaged_checkpoints_are_rejected_not_panicked_on() {
+        let bytes = encode(&serde_json::json!({}), &sample());
+        assert!(decode(b"hello").unwrap_err().contains("bad magic"));
+        for cut in [MAGIC.len() + 3, bytes.len() / 2, bytes.len() - 1] {
+            assert!(decode(&bytes[..cut]).is_err(), "truncated at {cut}");
+        }
+        let mut huge = bytes.clone();
+        huge[MAGIC.len()..MAGIC.len() + 8].copy_from_slice(&u64::MAX.to_le_bytes());
+        assert!(decode(&huge).unwrap_err().contains("larger than the rest of the file"));
+        let mut longer = bytes;
+        longer.push(0);
+        assert_eq!(decode(&longer).unwrap_err(), "trailing bytes");
+    }
+}
