@@ -26,6 +26,7 @@ use crate::material::{J2Hencky, MaterialFailure, PointState};
 
 use super::assembly::Local;
 use super::geometry::Geometry;
+use crate::mesh::element::MAX_NODES;
 
 /// Element technology.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -183,57 +184,144 @@ pub fn cell_kernel(
                 }
             }
             if want_tangent {
-                // Directional derivative along local DOF (b, k): dF_q = e_k ⊗ ∇₀N_b(q).
-                let mut cq = [0.0; MAX_Q];
-                for b in 0..npe {
-                    for k in 0..3 {
-                        // c_q = F_q⁻ᵀ : dF_q = (F_q⁻ᵀ ∇₀N_b)_k = dJ_q / J_q.
-                        for q in 0..nq {
-                            let g = geo.grads(c, q)[b];
-                            cq[q] = (0..3).map(|l| f_inv_t[q][(k, l)] * g[l]).sum();
-                        }
-                        let dtheta = (0..nq).map(|q| w[q] * jac[q] * cq[q]).sum::<f64>() / v0;
-                        let mut dpi = [0.0; MAX_Q];
-                        let mut dpbar = [Matrix3::<f64>::zeros(); MAX_Q];
-                        let mut dalpha = [0.0; MAX_Q];
-                        let mut dfm = [Matrix3::<f64>::zeros(); MAX_Q];
-                        for q in 0..nq {
-                            let g = geo.grads(c, q)[b];
-                            let mut df = Matrix3::zeros();
-                            for l in 0..3 {
-                                df[(k, l)] = g[l];
-                            }
-                            dfm[q] = df;
-                            dalpha[q] = alpha[q] * (dtheta / theta - cq[q]) / 3.0;
-                            let dfbar = f[q] * dalpha[q] + df * alpha[q];
-                            dpbar[q] = contract(&abar[q], &dfbar);
-                            dpi[q] = dot(&dpbar[q], &fbar[q]) + dot(&pbar[q], &dfbar);
-                        }
-                        let dpi_total: f64 = (0..nq).map(|q| w[q] * dpi[q]).sum();
-                        let dcoef = dpi_total / (3.0 * theta * v0) - coef * dtheta / theta;
-                        for q in 0..nq {
-                            // d(F⁻ᵀ) = −F⁻ᵀ dFᵀ F⁻ᵀ
-                            let dfit = -(f_inv_t[q] * dfm[q].transpose() * f_inv_t[q]);
-                            let djac = jac[q] * cq[q];
-                            let ds = pbar[q] * dalpha[q] + dpbar[q] * alpha[q]
-                                - f_inv_t[q] * (dpi[q] / 3.0)
-                                - dfit * (pi[q] / 3.0)
-                                + f_inv_t[q] * (dcoef * jac[q] + coef * djac)
-                                + dfit * (coef * jac[q]);
-                            let g = geo.grads(c, q);
-                            for a in 0..npe {
-                                for i in 0..3 {
-                                    let v: f64 = (0..3).map(|jj| ds[(i, jj)] * g[a][jj]).sum();
-                                    local.k[(3 * a + i) * ndof + 3 * b + k] += w[q] * v;
-                                }
-                            }
-                        }
+                mean_dilatation_tangent(
+                    geo,
+                    c,
+                    MeanDilatationPoints { w: &w, jac: &jac, f: &f, f_inv_t: &f_inv_t, alpha: &alpha },
+                    MeanDilatationStress { pbar: &pbar, abar: &abar, pi: &pi, theta, v0, coef },
+                    local,
+                );
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Kinematics of a cell's points for the mean-dilatation tangent.
+struct MeanDilatationPoints<'a> {
+    w: &'a [f64; MAX_Q],
+    jac: &'a [f64; MAX_Q],
+    f: &'a [Matrix3<f64>; MAX_Q],
+    f_inv_t: &'a [Matrix3<f64>; MAX_Q],
+    alpha: &'a [f64; MAX_Q],
+}
+
+/// Stresses and the cell's volume terms for the mean-dilatation tangent.
+struct MeanDilatationStress<'a> {
+    pbar: &'a [Matrix3<f64>; MAX_Q],
+    abar: &'a [[[f64; 9]; 9]; MAX_Q],
+    pi: &'a [f64; MAX_Q],
+    theta: f64,
+    v0: f64,
+    coef: f64,
+}
+
+/// The mean-dilatation tangent `K_(a,i),(b,k) = Σ_q w_q (dS_q ∇₀N_a)_i` along the
+/// local DOF `(b, k)`, `dF_q = e_k ⊗ g_bq` (`g = ∇₀N`). With `h_b = F⁻ᵀ g_b`,
+/// `dJ/J = h_b[k]`, `dθ = Σ_r w_r J_r h_br[k] / V₀`, `dα = α (dθ/θ − h_b[k]) / 3`,
+/// `Ā:dF̄ = dα Ā:F + α M` (`M_iJ = Σ_L Ā_iJkL g_bL`), `dF⁻ᵀ g_a = −h_b h_a[k]`, the
+/// major symmetry of Ā (so `M:F̄ = α ((Ā:F) g_b)_k`) and `P̄:F = π/α`:
+///
+/// `dπ = dα (α (Ā:F):F + π/α) + α (α ((Ā:F) g_b)_k + (P̄ g_b)_k)`,
+/// `dc = Σ_q w_q dπ_q / (3θV₀) − c dθ/θ`, and
+///
+/// `(dS g_a)_i = dα (P̄ g_a + α (Ā:F) g_a)_i + α² Σ_JL Ā_iJkL g_aJ g_bL
+///   + (dc J + c J h_b[k] − dπ/3) h_a[i] + (π/3 − c J) h_b[i] h_a[k]`.
+///
+/// Only the blocks `a ≤ b` are computed; the tangent is the Hessian of the cell's
+/// energy, so the others are their transposes.
+fn mean_dilatation_tangent(
+    geo: &Geometry,
+    c: usize,
+    pts: MeanDilatationPoints<'_>,
+    st: MeanDilatationStress<'_>,
+    local: &mut Local,
+) {
+    let npe = geo.nodes_per_cell;
+    let nq = geo.n_quad();
+    let ndof = 3 * npe;
+    let (w, jac, f, f_inv_t, alpha) = (pts.w, pts.jac, pts.f, pts.f_inv_t, pts.alpha);
+    let (pbar, abar, pi, theta, v0, coef) = (st.pbar, st.abar, st.pi, st.theta, st.v0, st.coef);
+    // Per point and node: h_a = F⁻ᵀ g_a, P̄ g_a, (Ā:F) g_a, and
+    // T_a[i][k][L] = Σ_J g_aJ Ā_iJkL.
+    let mut h = [[[0.0; 3]; MAX_NODES]; MAX_Q];
+    let mut pg = [[[0.0; 3]; MAX_NODES]; MAX_Q];
+    let mut afg = [[[0.0; 3]; MAX_NODES]; MAX_Q];
+    let mut t = [[[[[0.0; 3]; 3]; 3]; MAX_NODES]; MAX_Q];
+    let mut s1 = [0.0; MAX_Q];
+    for q in 0..nq {
+        let af = contract(&abar[q], &f[q]);
+        s1[q] = alpha[q] * dot(&af, &f[q]) + pi[q] / alpha[q];
+        let g = geo.grads(c, q);
+        for a in 0..npe {
+            for i in 0..3 {
+                let (mut hi, mut pi_, mut ai) = (0.0, 0.0, 0.0);
+                for jj in 0..3 {
+                    hi += f_inv_t[q][(i, jj)] * g[a][jj];
+                    pi_ += pbar[q][(i, jj)] * g[a][jj];
+                    ai += af[(i, jj)] * g[a][jj];
+                }
+                h[q][a][i] = hi;
+                pg[q][a][i] = pi_;
+                afg[q][a][i] = ai;
+                for k in 0..3 {
+                    for l in 0..3 {
+                        t[q][a][i][k][l] = (0..3).map(|jj| g[a][jj] * abar[q][3 * i + jj][3 * k + l]).sum();
                     }
                 }
             }
         }
     }
-    Ok(())
+    let mut dalpha = [0.0; MAX_Q];
+    let mut ch = [0.0; MAX_Q];
+    let mut chb = [0.0; MAX_Q];
+    for b in 0..npe {
+        for k in 0..3 {
+            let dtheta = (0..nq).map(|q| w[q] * jac[q] * h[q][b][k]).sum::<f64>() / v0;
+            let mut dpi_total = 0.0;
+            let mut dpi = [0.0; MAX_Q];
+            for q in 0..nq {
+                dalpha[q] = alpha[q] * (dtheta / theta - h[q][b][k]) / 3.0;
+                dpi[q] = dalpha[q] * s1[q] + alpha[q] * (alpha[q] * afg[q][b][k] + pg[q][b][k]);
+                dpi_total += w[q] * dpi[q];
+            }
+            let dcoef = dpi_total / (3.0 * theta * v0) - coef * dtheta / theta;
+            for q in 0..nq {
+                ch[q] = dcoef * jac[q] + coef * jac[q] * h[q][b][k] - dpi[q] / 3.0;
+                chb[q] = pi[q] / 3.0 - coef * jac[q];
+            }
+            // Per-point weights of the four terms, and g_b, hoisted out of the a, i loops.
+            let mut cx = [0.0; MAX_Q];
+            let mut cm = [0.0; MAX_Q];
+            let mut gb = [[0.0; 3]; MAX_Q];
+            for q in 0..nq {
+                cx[q] = w[q] * dalpha[q];
+                cm[q] = w[q] * alpha[q] * alpha[q];
+                ch[q] *= w[q];
+                chb[q] *= w[q];
+                gb[q] = geo.grads(c, q)[b];
+            }
+            let col = 3 * b + k;
+            for a in 0..=b {
+                for i in 0..3 {
+                    let mut v = 0.0;
+                    for q in 0..nq {
+                        let tik = &t[q][a][i][k];
+                        let material = tik[0] * gb[q][0] + tik[1] * gb[q][1] + tik[2] * gb[q][2];
+                        v += cx[q] * (pg[q][a][i] + alpha[q] * afg[q][a][i])
+                            + cm[q] * material
+                            + ch[q] * h[q][a][i]
+                            + chb[q] * h[q][b][i] * h[q][a][k];
+                    }
+                    let row = 3 * a + i;
+                    local.k[row * ndof + col] += v;
+                    if a < b {
+                        local.k[col * ndof + row] += v;
+                    }
+                }
+            }
+        }
+    }
 }
 
 /// Largest number of quadrature points per cell the kernel supports.
