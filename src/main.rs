@@ -516,22 +516,14 @@ fn bench(
         };
         let dir = std::env::temp_dir().join(format!("triaxfem-bench-{}-{mesh}", std::process::id()));
         let config = RunConfig {
-            ratio: ratio.parse().expect("valid"),
-            material: triaxfem::config::MaterialParams::preset("ca").expect("preset"),
-            mesh: mesh.into(),
-            until_density: Some(0.95),
-            max_strain: None,
-            max_force: None,
-            steps: 40,
-            out: dir.clone(),
-            unconfined: false,
             threads,
-            element: Element::MeanDilatation,
-            quiet: true,
-            vtk: triaxfem::output::vtk::VtkOutput::Final,
-            plots: true,
             krylov_iterations,
-            checkpoint_every: 0,
+            ..RunConfig::new(
+                ratio.parse().expect("valid"),
+                triaxfem::config::MaterialParams::preset("ca").expect("preset"),
+                mesh,
+                dir.clone(),
+            )
         };
         eprintln!("bench: {ratio} on {mesh} ...");
         let t0 = Instant::now();

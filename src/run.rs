@@ -47,6 +47,31 @@ pub struct RunConfig {
 }
 
 impl RunConfig {
+    /// A run of `ratio` on `mesh` into `out` with the documented defaults: to
+    /// D = 0.95, 40 steps aimed for, confined, one assembly thread, mean-dilatation
+    /// element, final fields, plots, no periodic checkpoints, factorisation reuse as
+    /// in [`SolverSettings::default`]. Callers override fields with `..`.
+    pub fn new(ratio: LoadRatio, material: MaterialParams, mesh: &str, out: PathBuf) -> Self {
+        RunConfig {
+            ratio,
+            material,
+            mesh: mesh.to_string(),
+            until_density: Some(0.95),
+            max_strain: None,
+            max_force: None,
+            steps: 40,
+            out,
+            unconfined: false,
+            threads: 1,
+            element: Element::MeanDilatation,
+            quiet: true,
+            vtk: VtkOutput::Final,
+            plots: true,
+            checkpoint_every: 0,
+            krylov_iterations: SolverSettings::default().krylov_max_iterations,
+        }
+    }
+
     /// The default run directory: `results/<ratio>-<material>-<mesh>/`.
     pub fn default_out(ratio: &LoadRatio, material: &str, mesh: &str, unconfined: bool) -> PathBuf {
         let mesh_name = Path::new(mesh).file_stem().and_then(|s| s.to_str()).unwrap_or("mesh");

@@ -24,7 +24,6 @@ use crate::output::read_history;
 use crate::output::vtk::VtkOutput;
 use crate::output::write_atomic;
 use crate::run::{execute, inputs_json, load_mesh, RunConfig, RunError};
-use crate::solver::finite::Element;
 use crate::solver::stepper::{Outcome, StepRecord};
 
 /// Material parameters a study may vary, as `--set` keys.
@@ -256,22 +255,13 @@ impl Study {
                             k += 1;
                         }
                         let config = RunConfig {
-                            ratio: ratio.clone(),
-                            material: m,
-                            mesh: mesh.clone(),
                             until_density: Some(def.until_density.unwrap_or(0.95)),
                             max_strain: def.max_strain,
                             max_force: def.max_force,
                             steps: def.steps.unwrap_or(40),
-                            out: out.join(&name),
                             unconfined: def.unconfined,
-                            threads: 1,
-                            element: Element::MeanDilatation,
-                            quiet: true,
                             vtk,
-                            plots: true,
-                            checkpoint_every: 0,
-                            krylov_iterations: crate::solver::stepper::SolverSettings::default().krylov_max_iterations,
+                            ..RunConfig::new(ratio.clone(), m, mesh, out.join(&name))
                         };
                         config.validate().map_err(|source| StudyError::Case { case: name.clone(), source })?;
                         cases.push(Case { name, config, params: combo.clone(), mesh_hash: hash.clone() });

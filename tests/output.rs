@@ -14,27 +14,15 @@ use triaxfem::output::plot::{plot_runs, PlotError, RunData, FIGURES};
 use triaxfem::output::vtk::{surface_vtu, volume_vtu, VtkOutput};
 use triaxfem::output::{history_csv, read_history};
 use triaxfem::run::{execute, RunConfig};
-use triaxfem::solver::finite::Element;
 use triaxfem::solver::stepper::{Outcome, Simulation, SolverSettings, StopCriteria};
 
 fn small_run(out: &Path, vtk: VtkOutput) -> RunConfig {
     RunConfig {
-        ratio: "5:5:2".parse().unwrap(),
-        material: MaterialParams::preset("ca").unwrap(),
-        mesh: "coarse".into(),
         until_density: None,
         max_strain: Some(0.012),
-        max_force: None,
         steps: 3,
-        out: out.to_path_buf(),
-        unconfined: false,
-        threads: 1,
-        element: Element::MeanDilatation,
-        quiet: true,
         vtk,
-        plots: true,
-        checkpoint_every: 0,
-        krylov_iterations: SolverSettings::default().krylov_max_iterations,
+        ..RunConfig::new("5:5:2".parse().unwrap(), MaterialParams::preset("ca").unwrap(), "coarse", out.to_path_buf())
     }
 }
 

@@ -237,9 +237,9 @@ fn hydrostatic_compression_stiffens_as_density_approaches_one() {
 /// smallest step the run stops cleanly: the outcome is incomplete, the message
 /// names the step, the strain and the cause, and the converged history is kept.
 /// Forced here by allowing only three Newton iterations and a smallest increment of
-/// 1e-3: the first steps converge, a later one cannot. (Exact Newton corrections —
-/// no factorisation reuse — so the small first steps converge in three iterations;
-/// with the inexact CG corrections they need a fourth and none would converge.)
+/// 1e-3: the first steps converge, a later one cannot. Factorisation reuse is held
+/// off explicitly, since the iteration counts this relies on are those of exact
+/// Newton corrections.
 #[test]
 fn numerical_failure_ends_the_run_incomplete_with_the_history_kept() {
     let mesh = coarse();
@@ -300,9 +300,10 @@ fn zero_entries_hold_the_punch_and_unconfined_removes_it_and_force_stops() {
 }
 
 /// Requirement (issue 8): reusing factorisations as CG preconditioners (opt-in,
-/// `--krylov-iterations 8`) saves factorisations without changing the curves: every
-/// force within 0.1 % (the issue's bound; measured 5e-8 on coarse to ε = 0.06 and
-/// 2e-12 on medium to ε = 0.05) of the run that factorises at every iteration.
+/// `--krylov-iterations 8`) saves factorisations without changing the curves. Both
+/// runs converge every step to a residual of 1e-7 of the contact force, so their
+/// forces may differ by about that much: bound 1e-6 (the issue allows 0.1 %;
+/// measured 6e-12 here, 5e-8 on coarse to ε = 0.06, 2e-12 on medium to ε = 0.05).
 #[test]
 fn factorisation_reuse_leaves_the_forces_unchanged() {
     let mesh = coarse();
@@ -317,6 +318,6 @@ fn factorisation_reuse_leaves_the_forces_unchanged() {
     let (x, y) = (a.history.last().unwrap(), b.history.last().unwrap());
     assert!((x.strain[0] - y.strain[0]).abs() < 1e-12, "{:?} vs {:?}", x.strain, y.strain);
     for i in 0..3 {
-        assert!(rel(x.force[i], y.force[i]) < 1e-3, "{:?} vs {:?}", x.force, y.force);
+        assert!(rel(x.force[i], y.force[i]) < 1e-6, "{:?} vs {:?}", x.force, y.force);
     }
 }

@@ -55,10 +55,9 @@ pub struct SolverSettings {
     /// tangent for up to this many iterations before factorising anew (0: always
     /// factorise). See `solver::krylov`.
     pub krylov_max_iterations: usize,
-    /// CG stops at the relative residual `clamp(krylov_forcing · ‖R‖/ref, krylov_tol,
-    /// 1e-3)`: an inexact Newton method (Eisenstat & Walker 1996) whose forcing term
-    /// shrinks with the Newton residual, so the quadratic rate is kept.
-    pub krylov_forcing: f64,
+    /// Relative residual at which CG stops (tight, so Newton's path is that of the
+    /// direct solve; a looser inexact-Newton forcing term changed the step sequence,
+    /// docs/performance.md).
     pub krylov_tol: f64,
 }
 
@@ -79,7 +78,6 @@ impl Default for SolverSettings {
             method: Method::Cholesky,
             // Off: measured slower than factorising on this machine (docs/performance.md).
             krylov_max_iterations: 0,
-            krylov_forcing: 0.0,
             krylov_tol: 1e-8,
         }
     }
@@ -388,7 +386,7 @@ impl<'m> Simulation<'m> {
     /// preconditioned with the last factorisation; on success `rhs` holds `du`.
     /// `false` (no factorisation yet, reuse disabled, CG indefinite or too slow)
     /// means the caller factorises.
-    fn solve_reusing_factor(&mut self, rhs: &mut Vec<f64>, newton_ratio: f64) -> bool {
+    fn solve_reusing_factor(&mut self, rhs: &mut Vec<f64>) -> bool {
         let max_iterations = self.settings.krylov_max_iterations;
         if max_iterations == 0 || !self.solver.is_factorized() {
             return false;
@@ -396,14 +394,9 @@ impl<'m> Simulation<'m> {
         let t0 = Instant::now();
         let mut solve_s = 0.0;
         let (pattern, k, solver) = (&self.assembler.pattern, &self.k, &mut self.solver);
-        let tol = if self.settings.krylov_forcing > 0.0 {
-            (self.settings.krylov_forcing * newton_ratio).clamp(self.settings.krylov_tol, 1e-3)
-        } else {
-            self.settings.krylov_tol
-        };
         let result = krylov::pcg(
             rhs,
-            tol,
+            self.settings.krylov_tol,
             max_iterations,
             |v, out| pattern.matvec(k, v, out),
             |z| {
@@ -483,7 +476,7 @@ impl<'m> Simulation<'m> {
                 // Newton correction.
                 let mut rhs: Vec<f64> = self.r.iter().map(|v| -v).collect();
                 apply_constraints(&self.assembler.pattern, &mut self.k, &mut rhs, &self.dofs.fixed);
-                if !self.solve_reusing_factor(&mut rhs, ratio) {
+                if !self.solve_reusing_factor(&mut rhs) {
                     let t0 = Instant::now();
                     self.solver.factorize(&self.k)?;
                     self.counters.factorizations += 1;
