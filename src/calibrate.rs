@@ -395,60 +395,61 @@ pub fn fit(samples: &[Sample], initial: EtsParams, fixed: Fixed) -> Result<Fit, 
     Ok(best)
 }
 
+/// The ETS fit as a least-squares problem in the logarithms of the free
+/// parameters (they stay positive), with the analytic Jacobian.
+struct EtsProblem<'a> {
+    samples: &'a [Sample],
+    initial: EtsParams,
+    free: Vec<usize>,
+}
+
+impl EtsProblem<'_> {
+    fn params(&self, y: &[f64]) -> EtsParams {
+        let mut a = self.initial.to_array();
+        for (c, &k) in self.free.iter().enumerate() {
+            a[k] = y[c].exp();
+        }
+        EtsParams::from_array(a)
+    }
+}
+
+impl crate::lsq::Problem for EtsProblem<'_> {
+    fn residuals(&mut self, y: &[f64]) -> Option<DVector<f64>> {
+        let p = self.params(y);
+        let r = DVector::from_iterator(
+            self.samples.len(),
+            self.samples.iter().map(|s| p.pressure(s.relative_volume) - s.pressure),
+        );
+        r.iter().all(|v| v.is_finite()).then_some(r)
+    }
+
+    fn jacobian(&mut self, y: &[f64], _r: &DVector<f64>) -> Option<DMatrix<f64>> {
+        let p = self.params(y);
+        Some(DMatrix::from_fn(self.samples.len(), self.free.len(), |i, c| {
+            p.log_gradient(self.samples[i].relative_volume)[self.free[c]]
+        }))
+    }
+}
+
 fn fit_from(samples: &[Sample], initial: EtsParams, fixed: Fixed) -> Result<Fit, CalibrationError> {
     let free: Vec<usize> = (0..3).filter(|&k| !fixed.mask()[k]).collect();
     if samples.len() < free.len() + 1 {
         return Err(CalibrationError::TooFew { samples: samples.len(), free: free.len() });
     }
-    let residuals = |p: &EtsParams| -> DVector<f64> {
-        DVector::from_iterator(samples.len(), samples.iter().map(|s| p.pressure(s.relative_volume) - s.pressure))
-    };
-    let mut params = initial;
-    let mut r = residuals(&params);
-    let mut cost = r.norm_squared();
-    let mut lambda = 1e-3;
-    let mut iterations = 0;
-    for it in 1..=500 {
-        iterations = it;
-        let jac = DMatrix::from_fn(samples.len(), free.len(), |i, c| {
-            params.log_gradient(samples[i].relative_volume)[free[c]]
-        });
-        let jtj = jac.transpose() * &jac;
-        let g = jac.transpose() * &r;
-        let mut accepted = false;
-        for _ in 0..40 {
-            let mut a = jtj.clone();
-            for d in 0..free.len() {
-                a[(d, d)] += lambda * jtj[(d, d)].max(1e-12);
-            }
-            let Some(step) = a.lu().solve(&(-&g)) else { break };
-            let mut trial = params.to_array();
-            for (c, &k) in free.iter().enumerate() {
-                trial[k] *= step[c].clamp(-5.0, 5.0).exp();
-            }
-            let trial = EtsParams::from_array(trial);
-            let rt = residuals(&trial);
-            let ct = rt.norm_squared();
-            if ct.is_finite() && ct <= cost {
-                let converged = cost - ct <= 1e-15 * cost.max(1e-300) || step.amax() < 1e-12;
-                params = trial;
-                r = rt;
-                cost = ct;
-                lambda = (lambda / 3.0).max(1e-12);
-                accepted = true;
-                if converged {
-                    return Ok(quality(samples, params, fixed, cost, iterations));
-                }
-                break;
-            }
-            lambda *= 4.0;
-        }
-        if !accepted {
-            // No descent direction left: the gradient is at round-off.
-            return Ok(quality(samples, params, fixed, cost, iterations));
-        }
+    let start: Vec<f64> = free.iter().map(|&k| initial.to_array()[k].ln()).collect();
+    // Logarithms within ±700: the exponentials stay finite.
+    let (lower, upper) = (vec![-700.0; free.len()], vec![700.0; free.len()]);
+    let mut problem = EtsProblem { samples, initial, free };
+    let settings = crate::lsq::Settings { max_iterations: 500, ftol: 1e-15, xtol: 1e-12, ..Default::default() };
+    let solution = crate::lsq::minimise(&mut problem, &start, &lower, &upper, settings)
+        .map_err(|e| CalibrationError::Diverged(e.to_string()))?;
+    if !solution.converged {
+        return Err(CalibrationError::Diverged(format!(
+            "{} after {} iterations",
+            solution.reason, solution.iterations
+        )));
     }
-    Err(CalibrationError::Diverged(format!("no convergence in {iterations} iterations")))
+    Ok(quality(samples, problem.params(&solution.x), fixed, solution.cost, solution.iterations))
 }
 
 fn quality(samples: &[Sample], params: EtsParams, fixed: Fixed, cost: f64, iterations: usize) -> Fit {

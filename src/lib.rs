@@ -15,6 +15,8 @@ pub mod analytic;
 pub mod calibrate;
 pub mod config;
 pub mod contact;
+pub mod fit;
+pub mod lsq;
 pub mod material;
 pub mod mesh;
 pub mod output;

@@ -38,6 +38,7 @@ fn main() -> ExitCode {
         Some(Command::Calibrate { dirs, out, pressure, min_strain, fix_bulk_modulus, fix_beta }) => {
             commands::calibrate::calibrate(&dirs, &out, pressure, min_strain, fix_bulk_modulus, fix_beta)
         }
+        Some(Command::Fit(args)) => commands::fit::fit(&args),
         Some(Command::Material { path, strain, steps, material, out }) => {
             commands::material::material_path(path, strain, steps, &material, out.as_deref())
         }

@@ -373,3 +373,38 @@ fn a_killed_run_resumes_to_the_same_history() {
     assert_eq!(stderr.trim(), format!("error: checkpoint {k}/checkpoint.bin: not a triaxfem checkpoint (bad magic)"));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Requirement (issue 18, bad input): `triaxfem fit` rejects a malformed curve
+/// file (naming file, line and column), unknown parameters, a parameter both
+/// fitted and fixed, empty bounds and a missing experiment file with one line
+/// and exit code 2, before any run.
+#[test]
+fn bad_fit_inputs_are_rejected() {
+    let dir = temp_dir("cli-fit");
+    let exp = dir.join("exp.toml");
+    std::fs::write(
+        &exp,
+        "[[curve]]\nfile = \"c.csv\"\nratio = \"5:5:2\"\nradius = 1.0\npunches = [\"x\"]\n\
+         position = { x = \"e\" }\nforce = { x = \"f\" }\n",
+    )
+    .unwrap();
+    let e = exp.display().to_string();
+    let csv = dir.join("c.csv");
+    std::fs::write(&csv, "e,f\n0.01,1\n0.02,oops\n").unwrap();
+    rejects(&["fit", &e], &format!("{}:3: column 'f': \"oops\" is not a number", csv.display()), false);
+    std::fs::write(&csv, "e,f\n0.01,1\n0.02,2\n").unwrap();
+    rejects(
+        &["fit", &e, "--params", "sigma_y0,q"],
+        "invalid option --params q: unknown parameter (choose from young, nu, sigma_y0, k, n)",
+        false,
+    );
+    rejects(&["fit", &e, "--params", "k", "--fix", "k=3"], "invalid option --fix k: is also listed in --params", false);
+    rejects(
+        &["fit", &e, "--bounds", "n=2:1"],
+        "invalid option --bounds n=2:1: must satisfy lower < upper within [0.2, 4]",
+        false,
+    );
+    let missing = dir.join("missing.toml").display().to_string();
+    rejects(&["fit", &missing], &format!("{missing}: "), true);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -224,6 +224,49 @@ pub struct SweepArgs {
     pub quiet: bool,
 }
 
+/// `triaxfem fit`'s flags.
+#[derive(clap::Args, Debug)]
+pub struct FitArgs {
+    /// The experiment file (TOML: curves, their ratios, radii, columns, units).
+    pub experiment: std::path::PathBuf,
+    /// Parameters to fit, comma-separated, from young, nu, sigma_y0, k, n.
+    #[arg(long, default_value = "sigma_y0,k,n")]
+    pub params: String,
+    /// Values of parameters held fixed, e.g. young=4000,nu=0.4 (the others come
+    /// from the experiment's base material).
+    #[arg(long, default_value = "")]
+    pub fix: String,
+    /// Start values, e.g. sigma_y0=30,k=3,n=1 (default: a coarse grid search
+    /// along each parameter from the base material).
+    #[arg(long, default_value = "")]
+    pub start: String,
+    /// Bounds, e.g. n=0.1:3,k=0:100 (defaults: docs/fit.md).
+    #[arg(long, default_value = "")]
+    pub bounds: String,
+    /// Mesh of the model runs (replaces the experiment's; default coarse).
+    #[arg(long)]
+    pub mesh: Option<String>,
+    /// Output directory (fit.json, fit.svg/png, runs/).
+    #[arg(long, default_value = "fit")]
+    pub out: std::path::PathBuf,
+    /// Runs made at once (each on one thread).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Largest number of Levenberg–Marquardt steps.
+    #[arg(long, default_value_t = 30)]
+    pub max_iterations: usize,
+    /// Make only shard i of n (1 ≤ i ≤ n) of the next round of runs, then stop
+    /// (a task of a job array; run the fit again after the round).
+    #[arg(long)]
+    pub shard: Option<String>,
+    /// Write a job script for the next round of runs instead of running: `slurm`.
+    #[arg(long, value_enum)]
+    pub emit: Option<EmitArg>,
+    /// Only errors and the result.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq)]
 pub enum BenchCase {
     Medium,
@@ -341,6 +384,13 @@ pub enum Command {
         #[arg(long, allow_negative_numbers = true)]
         fix_beta: Option<f64>,
     },
+    /// Fit material parameters to measured punch-force curves: weighted least
+    /// squares (Levenberg–Marquardt) of model minus measured force over the
+    /// measured strain range. Writes fit.json (values, standard errors,
+    /// correlations, runs) and fit.{svg,png}; warns about parameters the data do
+    /// not identify. Runs are kept in OUT/runs/ and reused: an interrupted fit
+    /// resumes. Experiment file format: docs/fit.md
+    Fit(FitArgs),
     /// A study: every combination of the given ratios, materials, meshes and
     /// parameter values, each case a run directory under --out, run in parallel,
     /// resumable (complete cases are skipped), with sweep.csv and overlay plots.

@@ -83,6 +83,9 @@ pub struct Simulation<'m, M: Material = J2Hencky> {
     leg: Leg,
     /// Dominant strains the loading leg's steps land on exactly (`set_marks`).
     marks: Vec<f64>,
+    /// Converged displacements of a neighbouring run at its load parameters
+    /// (`guide_with`): the predictor of the step that ends on one of them.
+    guide: Vec<(f64, Vec<f64>)>,
 }
 
 /// Why a simulation could not be set up.
@@ -165,6 +168,7 @@ impl<'m, M: Material> Simulation<'m, M> {
             last_increment: 0.0,
             leg: Leg::Loading,
             marks: Vec::new(),
+            guide: Vec::new(),
         })
     }
 
@@ -187,6 +191,18 @@ impl<'m, M: Material> Simulation<'m, M> {
     pub fn set_marks(&mut self, strains: &[f64]) {
         self.marks = strains.to_vec();
         self.marks.sort_by(f64::total_cmp);
+    }
+
+    /// Start the Newton iteration of each step that ends at a load parameter of
+    /// `guide` (mm) from the displacements given there, instead of extrapolating:
+    /// the converged path of a run with nearby parameters (a finite-difference
+    /// neighbour in `fit`) is within Newton's quadratic range, so a step takes two
+    /// or three iterations instead of ten. Only the start changes: the step still
+    /// converges to the tolerances, from its own material history, and a failed
+    /// guided attempt is tried again from the converged state as a failed
+    /// extrapolation is. Not part of the checkpoint.
+    pub fn guide_with(&mut self, guide: Vec<(f64, Vec<f64>)>) {
+        self.guide = guide;
     }
 
     pub fn radius(&self) -> f64 {
@@ -314,7 +330,16 @@ impl<'m, M: Material> Simulation<'m, M> {
             let retried = retry.take().is_some();
             let mut u0 = self.state.u.clone();
             let straight = last_increment * signed_inc > 0.0 && !self.turns(s, new_s);
+            let guided = if retried {
+                None
+            } else {
+                self.guide.iter().find(|(g, _)| (g - new_s).abs() <= 1e-12 * r).map(|(_, u)| u)
+            };
             let extrapolated = match (&self.state.previous_u, !retried && straight) {
+                _ if guided.is_some() => {
+                    u0.copy_from_slice(guided.expect("guided"));
+                    true
+                }
                 (Some(prev), true) if !self.history.is_empty() => {
                     let scale = signed_inc / last_increment;
                     for d in 0..u0.len() {
@@ -412,6 +437,20 @@ impl<'m, M: Material> Simulation<'m, M> {
     fn lets_go(&self, force: &[f64; 3]) -> bool {
         let Some(last) = self.history.last() else { return false };
         (0..3).any(|i| self.planes_in_use[i] && last.force[i] > 0.0 && force[i] <= 0.0)
+    }
+
+    /// [`Simulation::follow_strains`], calling `at_each` after every strain of the
+    /// list is reached.
+    pub fn run_through(&mut self, strains: &[f64], mut at_each: impl FnMut(&Self)) -> Outcome {
+        let mut outcome = Outcome::Completed { reason: "reached every strain of the path".into() };
+        for &e in strains {
+            outcome = self.follow_strains(&[e]);
+            if matches!(outcome, Outcome::Incomplete { .. }) {
+                break;
+            }
+            at_each(self);
+        }
+        outcome
     }
 
     /// Run through the given dominant strains (increasing), one load step to each

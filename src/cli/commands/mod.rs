@@ -3,6 +3,7 @@
 
 pub mod bench;
 pub mod calibrate;
+pub mod fit;
 pub mod material;
 pub mod mesh;
 pub mod plot;
