@@ -667,6 +667,7 @@ pub struct Model {
     pub pending: Option<usize>,
     /// Every distinct run the fit used, in order of first use.
     pub used: Vec<String>,
+    report: Option<fn(&str)>,
 }
 
 impl Model {
@@ -687,6 +688,7 @@ impl Model {
             reused: 0,
             pending: None,
             used: Vec::new(),
+            report: None,
         })
     }
 
@@ -756,7 +758,18 @@ impl Model {
             if self.mode != Mode::Run {
                 self.pending = Some(round.len());
             }
-            for mut r in self.make(&mine) {
+            let t0 = Instant::now();
+            let made = self.make(&mine);
+            if let Some(report) = self.report {
+                let newton: usize = made.iter().map(|r| r.newton_iterations).sum();
+                report(&format!(
+                    "  {} run(s) in {:.1} s ({newton} Newton iterations); {} made so far",
+                    made.len(),
+                    t0.elapsed().as_secs_f64(),
+                    self.made + made.len()
+                ));
+            }
+            for mut r in made {
                 self.made += 1;
                 if r.failed.is_none() {
                     self.guides.push((r.key.clone(), Arc::new(std::mem::take(&mut r.displacements))));
@@ -1026,6 +1039,8 @@ pub struct FitOptions {
     pub jobs: usize,
     pub mode: Mode,
     pub max_iterations: usize,
+    /// Where progress lines go (one per round of runs), if anywhere.
+    pub report: Option<fn(&str)>,
 }
 
 impl FitOptions {
@@ -1153,6 +1168,7 @@ pub fn fit(exp: &Experiment, opts: &FitOptions) -> Result<FitOutcome, FitError> 
     let (lower, upper): (Vec<f64>, Vec<f64>) = opts.params.iter().map(|p| opts.bounds_of(*p)).unzip();
     std::fs::create_dir_all(&opts.out).map_err(|source| FitError::Io { path: opts.out.clone(), source })?;
     let mut model = Model::new(&exp, &opts.out, opts.jobs, opts.mode)?;
+    model.report = opts.report;
     let free = opts.params.clone();
     let mut x: Vec<f64> = free.iter().enumerate().map(|(j, p)| p.get(&base).clamp(lower[j], upper[j])).collect();
     let internal = |v: &[f64]| -> Vec<f64> { free.iter().zip(v).map(|(p, v)| p.coordinate(*v)).collect() };
@@ -1191,7 +1207,7 @@ pub fn fit(exp: &Experiment, opts: &FitOptions) -> Result<FitOutcome, FitError> 
             }
         }
         format!(
-            "coarse grid along each parameter from {} (multipliers 0.5, 2; ν 0.2 to 0.45)",
+            "coarse grid along each parameter from the base material (multipliers 0.5, 2; ν 0.2 to 0.45), best point {}",
             free.iter().zip(&x).map(|(p, v)| format!("{}={v}", p.name())).collect::<Vec<_>>().join(", ")
         )
     } else {
@@ -1421,7 +1437,7 @@ pub fn slurm_script(command: &str, out: &Path, shards: usize) -> String {
     let out = crate::sweep::shell_quote(&out.display().to_string());
     format!(
         "#!/bin/bash
-# One round of a triaxfem fit as a Slurm job array: {shards} tasks, each making its
+# One round of a triaxfem fit as a Slurm job array: {shards} task(s), each making its
 # share of the round's runs into {out}/runs/.
 # Submit with:   sbatch {out}/fit.slurm
 # After the array, run the fit again (without --emit) to go on: it reuses the

@@ -408,3 +408,32 @@ fn bad_fit_inputs_are_rejected() {
     rejects(&["fit", &missing], &format!("{missing}: "), true);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Requirement (issue 18, `--emit slurm`): the fit writes a job array for its
+/// next round of runs and makes none; the script calls the same fit with
+/// `--shard i/n`.
+#[test]
+fn fit_emits_a_job_array_for_its_next_round() {
+    let dir = temp_dir("cli-fit-slurm");
+    std::fs::write(
+        dir.join("exp.toml"),
+        "[[curve]]\nfile = \"c.csv\"\nratio = \"5:5:2\"\nradius = 1.0\npunches = [\"x\"]\n\
+         position = { x = \"e\" }\nforce = { x = \"f\" }\n",
+    )
+    .unwrap();
+    std::fs::write(dir.join("c.csv"), "e,f\n0.01,1\n0.02,2\n").unwrap();
+    let exp = dir.join("exp.toml").display().to_string();
+    let out = dir.join("fit").display().to_string();
+    let (code, stdout, stderr) = triaxfem(&["fit", &exp, "--params", "sigma_y0", "--emit", "slurm", "--out", &out]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains("the next round has 1 run(s): 1 array task(s)"), "{stdout}");
+    let script = std::fs::read_to_string(dir.join("fit/fit.slurm")).unwrap();
+    assert!(
+        script.contains("#SBATCH --array=1-1") && script.contains("--shard \"${SLURM_ARRAY_TASK_ID}/1\""),
+        "{script}"
+    );
+    let command = script.lines().last().unwrap();
+    assert!(command.contains(" fit ") && !command.contains("--emit"), "{command}");
+    assert_eq!(std::fs::read_dir(dir.join("fit/runs")).unwrap().count(), 0, "no run is made");
+    let _ = std::fs::remove_dir_all(&dir);
+}

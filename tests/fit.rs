@@ -73,6 +73,7 @@ fn options(out: &Path, params: &[Param], start: &[(Param, f64)], fix: &[(Param, 
         jobs: 1,
         mode: Mode::Run,
         max_iterations: 30,
+        report: None,
     }
 }
 

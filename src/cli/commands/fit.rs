@@ -49,6 +49,7 @@ pub fn fit(a: &FitArgs) -> CliResult {
         jobs: a.jobs.unwrap_or_else(cores).max(1),
         mode,
         max_iterations: a.max_iterations,
+        report: if a.quiet { None } else { Some(|line: &str| eprintln!("{line}")) },
     };
     fit::start_material(&exp, &opts).map_err(input)?;
     if !a.quiet {
@@ -68,7 +69,7 @@ pub fn fit(a: &FitArgs) -> CliResult {
                 let script = a.out.join("fit.slurm");
                 triaxfem::output::write_atomic(&script, text.as_bytes())
                     .map_err(|e| CliError::new(Failure::Write, format!("{}: cannot write: {e}", script.display())))?;
-                println!("wrote {} (the next round: {runs} runs in {shards} array tasks)", script.display());
+                println!("wrote {} (the next round has {runs} run(s): {shards} array task(s))", script.display());
                 Ok(())
             }
             _ => {
