@@ -27,6 +27,10 @@
 //! from it are comparable with Paper V's in `H_eff` and `K`, and in `β` only
 //! qualitatively.
 //!
+//! **Packings.** A BCC or FCC run is fitted per contact: `F_c = p̄(V_c) A_c^ETS`
+//! with `V_c` the lattice's cell per particle and `A_c^ETS` one contact's facet
+//! of the sphere truncated by every neighbour's plane ([`cell_geometry`]).
+//!
 //! **Fit.** Least squares over every (step, loaded punch) sample of the runs,
 //! Levenberg–Marquardt in the logarithms of the free parameters (they stay
 //! positive); any parameter may be held fixed (Paper V assumed `K`).
@@ -180,19 +184,25 @@ pub fn truncated_radius(h: [f64; 3], volume: f64) -> Option<f64> {
     if truncated_volume(corner, h) <= volume {
         return None;
     }
-    let (mut lo, mut hi) = (free, corner);
-    for _ in 0..200 {
+    Some(bisect_radius(|a| truncated_volume(a, h), volume, free, corner, 200, 1e-14 * corner))
+}
+
+/// The radius in `[lo, hi]` at which the increasing `volume_at` reaches
+/// `volume`: bisection, at most `iterations` halvings, down to a bracket of `tol`.
+fn bisect_radius(volume_at: impl Fn(f64) -> f64, volume: f64, lo: f64, hi: f64, iterations: usize, tol: f64) -> f64 {
+    let (mut lo, mut hi) = (lo, hi);
+    for _ in 0..iterations {
         let mid = 0.5 * (lo + hi);
-        if truncated_volume(mid, h) < volume {
+        if volume_at(mid) < volume {
             lo = mid;
         } else {
             hi = mid;
         }
-        if hi - lo < 1e-14 * corner {
+        if hi - lo < tol {
             break;
         }
     }
-    Some(0.5 * (lo + hi))
+    0.5 * (lo + hi)
 }
 
 /// ETS contact areas `A_i` of the truncated sphere of radius `a` (whole particle).
@@ -206,6 +216,106 @@ pub fn ets_areas(a: f64, h: [f64; 3]) -> [f64; 3] {
             0.0
         }
     })
+}
+
+/// The octant's directions of the volume quadrature of [`cell_geometry`]: the
+/// midpoints of an `N × N` grid in `(μ = cos θ, φ) ∈ [0, 1] × [0, π/2]`, where
+/// `dω = dμ dφ` (every cell has the solid angle `π / (2 N²)`).
+const VOLUME_GRID: usize = 256;
+/// The finer grid of the facet areas (their integrand jumps across the facet's
+/// edges, so the midpoint rule is first order there).
+const FACET_GRID: usize = 1024;
+
+fn direction(i: usize, j: usize, n: usize) -> [f64; 3] {
+    let mu = (i as f64 + 0.5) / n as f64;
+    let s = (1.0 - mu * mu).sqrt();
+    let phi = std::f64::consts::FRAC_PI_2 * (j as f64 + 0.5) / n as f64;
+    [s * phi.cos(), s * phi.sin(), mu]
+}
+
+fn octant_directions() -> &'static [[f64; 3]] {
+    static DIRS: std::sync::OnceLock<Vec<[f64; 3]>> = std::sync::OnceLock::new();
+    DIRS.get_or_init(|| {
+        let n = VOLUME_GRID;
+        (0..n * n).map(|k| direction(k / n, k % n, n)).collect()
+    })
+}
+
+/// Where the ray from the centre in direction `w` leaves the sphere of radius
+/// `a` cut by `planes`: its length, and the plane it ends on with `n·w` (or
+/// `usize::MAX` where it ends on the sphere).
+fn ray_end(a: f64, planes: &crate::contact::Planes, w: &[f64; 3]) -> (f64, usize, f64) {
+    let (mut r, mut hit, mut cos) = (a, usize::MAX, 1.0);
+    for p in 0..crate::contact::MAX_PLANES {
+        if !planes.in_use[p] {
+            continue;
+        }
+        let n = planes.normal[p];
+        let c = n[0] * w[0] + n[1] * w[1] + n[2] * w[2];
+        if c > 0.0 && planes.distance[p] < r * c {
+            r = planes.distance[p] / c;
+            hit = p;
+            cos = c;
+        }
+    }
+    (r, hit, cos)
+}
+
+/// Volume (whole particle) of the sphere of radius `a` inside the cell of
+/// `planes`, on the [`VOLUME_GRID`] directions.
+fn cell_volume(a: f64, planes: &crate::contact::Planes) -> f64 {
+    let dirs = octant_directions();
+    let dw = std::f64::consts::FRAC_PI_2 / dirs.len() as f64;
+    8.0 * dw * dirs.iter().map(|w| ray_end(a, planes, w).0.powi(3) / 3.0).sum::<f64>()
+}
+
+/// The sphere of radius `a` (centre at the origin) cut by the planes in use of
+/// `planes` and their mirror images in the three coordinate planes: its volume
+/// (whole particle) and the flat facet area in each plane slot (octant part).
+///
+/// A ray from the centre in direction `ω` ends at
+/// `r(ω) = min(a, min_p h_p / (n_p·ω))` over the planes facing it (`n_p·ω > 0`),
+/// so `V = 8 ∫ r³/3 dω` over the octant; where plane `p` ends the ray before the
+/// sphere does, the ray crosses its facet, and `dA_p = r² dω / (n_p·ω) =
+/// h_p² dω / (n_p·ω)³`. Midpoint rules on [`VOLUME_GRID`]² and [`FACET_GRID`]²
+/// directions, checked against the exact box formulas of [`truncated_volume`]
+/// and [`ets_areas`] and against the lattices' Voronoi cells.
+pub fn cell_geometry(a: f64, planes: &crate::contact::Planes) -> (f64, [f64; crate::contact::MAX_PLANES]) {
+    let n = FACET_GRID;
+    let dw = std::f64::consts::FRAC_PI_2 / (n * n) as f64;
+    let mut area = [0.0; crate::contact::MAX_PLANES];
+    for i in 0..n {
+        for j in 0..n {
+            let (r, hit, cos) = ray_end(a, planes, &direction(i, j, n));
+            if hit != usize::MAX {
+                area[hit] += r * r / cos;
+            }
+        }
+    }
+    (cell_volume(a, planes), area.map(|x| x * dw))
+}
+
+/// Radius of the sphere that keeps the volume `volume` inside the cell of
+/// `planes` (bisection on [`cell_geometry`]'s volume); `None` when the cell itself is
+/// smaller (density ≥ 1).
+pub fn cell_radius(planes: &crate::contact::Planes, volume: f64) -> Option<f64> {
+    let free = (3.0 * volume / (4.0 * std::f64::consts::PI)).cbrt();
+    let nearest = (0..crate::contact::MAX_PLANES)
+        .filter(|&p| planes.in_use[p])
+        .map(|p| planes.distance[p])
+        .fold(f64::INFINITY, f64::min);
+    if free <= nearest {
+        return Some(free);
+    }
+    // A sphere far larger than the particle fills the cell: the cell's volume.
+    if cell_volume(1e3 * free, planes) <= volume {
+        return None;
+    }
+    let mut hi = 2.0 * free;
+    while cell_volume(hi, planes) < volume {
+        hi *= 2.0;
+    }
+    Some(bisect_radius(|a| cell_volume(a, planes), volume, free, hi, 60, 1e-10 * free))
 }
 
 /// Which measured pressure the model is fitted to.
@@ -225,6 +335,7 @@ pub enum PressureKind {
 pub struct Sample {
     /// Index of the run among the inputs.
     pub run: usize,
+    /// The punch axis (SC), or the plane slot of the contact (a packing).
     pub axis: usize,
     /// `V_c / V_p0`.
     pub relative_volume: f64,
@@ -239,7 +350,7 @@ pub enum CalibrationError {
     Run(#[from] PlotError),
     #[error("{}: inconsistent history: {why}", dir.display())]
     History { dir: PathBuf, why: String },
-    #[error("{}: a {packing} packing run; calibrate fits the ETS model to SC (triaxial tester) runs only", dir.display())]
+    #[error("{}: a {packing} packing run has no punch faces: use --pressure ets or mean", dir.display())]
     Packing { dir: PathBuf, packing: crate::packing::Packing },
     #[error("no data to fit: no step with a loaded punch at strain ≥ {min_strain} and density < 1")]
     NoSamples { min_strain: f64 },
@@ -261,28 +372,14 @@ pub fn samples(
     kind: PressureKind,
     min_strain: f64,
 ) -> Result<Vec<Sample>, CalibrationError> {
-    let bad = |why: String| CalibrationError::History { dir: dir.into(), why };
-    // The ETS geometry is the SC cell's (a truncated sphere between three punch
-    // pairs); a packing's contacts are not its punches.
     if run.packing != crate::packing::Packing::Sc {
-        return Err(CalibrationError::Packing { dir: dir.into(), packing: run.packing });
+        return packing_samples(run, index, dir, kind, min_strain);
     }
     let mut out = Vec::new();
     for r in run.history.iter().filter(|r| r.branch == crate::solver::measures::Branch::Loading) {
         // The particle volume follows from the history itself: V_p0 = D V_c.
         let vp = r.relative_density * r.cell_volume;
-        let radius = (3.0 * vp / (4.0 * std::f64::consts::PI)).cbrt();
-        if !(radius.is_finite() && radius > 0.0) {
-            return Err(bad(format!("step {}: relative density and cell volume give no particle size", r.step)));
-        }
-        if let Some(given) = run.radius {
-            if (given - radius).abs() > 1e-6 * given {
-                return Err(bad(format!(
-                    "step {}: D · V_c gives R = {radius} mm, the summary says {given} mm",
-                    r.step
-                )));
-            }
-        }
+        let radius = record_radius(r, run.radius, dir)?;
         if r.relative_density >= 1.0 {
             continue;
         }
@@ -307,6 +404,76 @@ pub fn samples(
                 _ => continue,
             };
             out.push(Sample { run: index, axis, relative_volume: r.cell_volume / vp, pressure });
+        }
+    }
+    Ok(out)
+}
+
+/// The particle's radius from a step's record, `V_p = D V_c`, checked against
+/// the summary's when it gives one.
+fn record_radius(
+    r: &crate::solver::measures::StepRecord,
+    given: Option<f64>,
+    dir: &Path,
+) -> Result<f64, CalibrationError> {
+    let bad = |why: String| CalibrationError::History { dir: dir.into(), why };
+    let vp = r.relative_density * r.cell_volume;
+    let radius = (3.0 * vp / (4.0 * std::f64::consts::PI)).cbrt();
+    if !(radius.is_finite() && radius > 0.0) {
+        return Err(bad(format!("step {}: relative density and cell volume give no particle size", r.step)));
+    }
+    if let Some(given) = given {
+        if (given - radius).abs() > 1e-6 * given {
+            return Err(bad(format!("step {}: D · V_c gives R = {radius} mm, the summary says {given} mm", r.step)));
+        }
+    }
+    Ok(radius)
+}
+
+/// The samples of a BCC or FCC run, one per contact: the ETS model stated per
+/// contact, `F_c = p̄(V_c) A_c^ETS`, with `V_c` the lattice's cell volume per
+/// particle and `A_c^ETS` the facet of one contact of the sphere of the
+/// particle's volume truncated by every neighbour's plane ([`cell_geometry`],
+/// the octant's facet over the contact's octant share). A contact's strain is
+/// its approach over the radius, `(R − h)/R` (the punch strain for an axis
+/// plane of SC). The nominal pressure is a punch-face quantity: SC only.
+fn packing_samples(
+    run: &RunData,
+    index: usize,
+    dir: &Path,
+    kind: PressureKind,
+    min_strain: f64,
+) -> Result<Vec<Sample>, CalibrationError> {
+    if kind == PressureKind::Nominal {
+        return Err(CalibrationError::Packing { dir: dir.into(), packing: run.packing });
+    }
+    let shares: Vec<(usize, f64)> = run.packing.neighbours().iter().map(|n| (n.slot, n.octant_share)).collect();
+    let mut out = Vec::new();
+    for r in run.history.iter().filter(|r| r.branch == crate::solver::measures::Branch::Loading) {
+        let radius = record_radius(r, run.radius, dir)?;
+        if r.relative_density >= 1.0 {
+            continue;
+        }
+        let vp = r.relative_density * r.cell_volume;
+        let planes = run.packing.planes(radius, r.displacement, [true; 3]);
+        let ets = match kind {
+            PressureKind::Ets => match cell_radius(&planes, vp) {
+                Some(a) => cell_geometry(a, &planes).1,
+                None => continue,
+            },
+            _ => [0.0; crate::contact::MAX_PLANES],
+        };
+        for &(slot, share) in &shares {
+            let f = r.contact_force[slot];
+            if f <= 0.0 || (radius - planes.distance[slot]) / radius < min_strain {
+                continue;
+            }
+            let pressure = match kind {
+                PressureKind::Ets if ets[slot] > 0.0 => f / (ets[slot] / share),
+                PressureKind::Mean if r.contact_area[slot] > 0.0 => f / r.contact_area[slot],
+                _ => continue,
+            };
+            out.push(Sample { run: index, axis: slot, relative_volume: r.cell_volume / vp, pressure });
         }
     }
     Ok(out)
@@ -437,8 +604,12 @@ fn fit_from(samples: &[Sample], initial: EtsParams, fixed: Fixed) -> Result<Fit,
         return Err(CalibrationError::TooFew { samples: samples.len(), free: free.len() });
     }
     let start: Vec<f64> = free.iter().map(|&k| initial.to_array()[k].ln()).collect();
-    // Logarithms within ±700: the exponentials stay finite.
-    let (lower, upper) = (vec![-700.0; free.len()], vec![700.0; free.len()]);
+    // A box far wider than any material's, but one in which p̄ and its gradient
+    // stay finite: along a flat valley (data short of the transition) β would
+    // otherwise run off to where β² overflows and the sensitivity test reads NaN.
+    let (lo, hi) = ([1e-6, 1e-3, 1e-6], [1e6, 1e9, 1e6]);
+    let lower: Vec<f64> = free.iter().map(|&k| f64::ln(lo[k])).collect();
+    let upper: Vec<f64> = free.iter().map(|&k| f64::ln(hi[k])).collect();
     let mut problem = EtsProblem { samples, initial, free };
     let settings = crate::lsq::Settings { max_iterations: 500, ftol: 1e-15, xtol: 1e-12, ..Default::default() };
     let solution = crate::lsq::minimise(&mut problem, &start, &lower, &upper, settings)
@@ -655,6 +826,54 @@ mod tests {
         }
         let got = ets_areas(a, h)[2];
         assert!((got - 4.0 * area).abs() < 2e-3 * got, "{got} vs grid {}", 4.0 * area);
+    }
+
+    /// Requirement (issue 17, ETS per contact): the direction-quadrature cell
+    /// geometry agrees with the exact box formulas on SC planes (caps apart and
+    /// meeting) to 2e-4 in volume (measured 5e-6) and 3e-3 in facet area
+    /// (measured 1.6e-3: the facet integrand jumps at the disc's edge, so its
+    /// midpoint rule is first order), keeps a sphere inside the cell whole, and,
+    /// for a sphere that fills the cell, gives the Voronoi cells of the
+    /// undeformed lattices: BCC's truncated octahedron (volume a³/2, surface
+    /// (6 + 12√3) e², e = a/(2√2), a = 4R/√3; measured 9e-7 and 6e-6) and FCC's
+    /// rhombic dodecahedron (volume a³/4, a = 2√2 R; measured 1.0e-4).
+    #[test]
+    fn cell_geometry_matches_the_box_formulas_and_the_voronoi_cells() {
+        use crate::packing::Packing;
+        let planes = Packing::Sc.planes(1.0, [0.1, 0.15, 0.2], [true; 3]);
+        let h = [0.9, 0.85, 0.8];
+        for a in [1.1, 1.3] {
+            let (v, area) = cell_geometry(a, &planes);
+            let exact = truncated_volume(a, h);
+            assert!((v - exact).abs() < 2e-4 * exact, "a {a}: {v} vs {exact}");
+            let ets = ets_areas(a, h);
+            for i in 0..3 {
+                assert!(
+                    (4.0 * area[i] - ets[i]).abs() < 3e-3 * ets[i],
+                    "a {a} axis {i}: {} vs {}",
+                    4.0 * area[i],
+                    ets[i]
+                );
+            }
+            let r = cell_radius(&planes, exact).unwrap();
+            assert!((r - a).abs() < 2e-4 * a, "radius {r} vs {a}");
+        }
+        let (v, area) = cell_geometry(0.5, &planes);
+        assert!((v - 4.0 * PI / 3.0 * 0.125).abs() < 1e-12 && area.iter().all(|&x| x == 0.0));
+        let bcc = Packing::Bcc.planes(1.0, [0.0; 3], [true; 3]);
+        let (v, area) = cell_geometry(10.0, &bcc);
+        let lattice = 4.0 / 3f64.sqrt();
+        assert!((v - lattice.powi(3) / 2.0).abs() < 2e-4 * v, "BCC cell {v}");
+        let e = lattice / (2.0 * 2f64.sqrt());
+        let surface = (6.0 + 12.0 * 3f64.sqrt()) * e * e;
+        let total: f64 = 8.0 * area.iter().sum::<f64>();
+        assert!((total - surface).abs() < 3e-3 * surface, "BCC surface {total} vs {surface}");
+        let fcc = Packing::Fcc.planes(1.0, [0.0; 3], [true; 3]);
+        let (v, _) = cell_geometry(10.0, &fcc);
+        let lattice = 2.0 * 2f64.sqrt();
+        // Its four-fold vertices on the axes are the midpoint rule's worst case.
+        assert!((v - lattice.powi(3) / 4.0).abs() < 2e-4 * v, "FCC cell {v}");
+        assert_eq!(cell_radius(&fcc, 1.01 * lattice.powi(3) / 4.0), None, "a particle larger than its cell");
     }
 
     /// Requirement: the model has the limits it is built on: `H_eff` at large
