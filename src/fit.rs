@@ -317,8 +317,8 @@ pub enum FitError {
     Input(#[from] InputError),
     #[error(transparent)]
     Mesh(#[from] MeshError),
-    #[error("the model run cannot be set up: {0}")]
-    Setup(String),
+    #[error("the model cannot be run at the start: {0}")]
+    Start(String),
     #[error("least squares: {0}")]
     Lsq(#[from] LsqError),
     #[error(transparent)]
@@ -668,6 +668,8 @@ pub struct Model {
     /// Every distinct run the fit used, in order of first use.
     pub used: Vec<String>,
     report: Option<fn(&str)>,
+    /// Why the last failed run failed.
+    last_failure: Option<String>,
 }
 
 impl Model {
@@ -689,6 +691,7 @@ impl Model {
             pending: None,
             used: Vec::new(),
             report: None,
+            last_failure: None,
         })
     }
 
@@ -771,6 +774,9 @@ impl Model {
             }
             for mut r in made {
                 self.made += 1;
+                if let Some(why) = &r.failed {
+                    self.last_failure = Some(why.clone());
+                }
                 if r.failed.is_none() {
                     self.guides.push((r.key.clone(), Arc::new(std::mem::take(&mut r.displacements))));
                     // Four per path are enough to have a near one; memory stays bounded.
@@ -1225,7 +1231,10 @@ pub fn fit(exp: &Experiment, opts: &FitOptions) -> Result<FitOutcome, FitError> 
     if let Some(runs) = model.pending {
         return Ok(FitOutcome::Pending { runs, made: model.made });
     }
-    let solution = solution?;
+    let solution = solution.map_err(|e| match (e, model.last_failure.clone()) {
+        (LsqError::Start, Some(why)) => FitError::Start(why),
+        (e, _) => FitError::Lsq(e),
+    })?;
     let values = physical(&solution.x);
     let at_bound: Vec<bool> = (0..free.len())
         .map(|j| solution.x[j] <= free[j].coordinate(lower[j]) || solution.x[j] >= free[j].coordinate(upper[j]))

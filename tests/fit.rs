@@ -128,11 +128,14 @@ fn noisy_curves_at_two_ratios_recover_sigma_y0_and_flag_the_hardening() {
     assert!(r.warnings.iter().any(|w| w.starts_with("n is not identified")), "{:?}", r.warnings);
 }
 
-/// Requirement (issue: E free, uniaxial unconfined): a particle between two
-/// platens (1:0:0 unconfined, to ε = 0.05) with 1 % noise, E free with σ_y0
-/// (k and n of CA held), from a start 30 % off: both within 2σ, and E is
-/// identified (its standard error below 10 %: the elastic–plastic force of a
-/// sphere depends on E / σ_y0 through the size of the elastic core).
+/// Requirement (issue: the same with E free, uniaxial unconfined): a particle
+/// between two platens (1:0:0 unconfined, to ε = 0.05) with 1 % noise, E, σ_y0,
+/// k and n all free from a start 30 % off: all four within 2σ, E identified
+/// with a standard error below 10 % (the elastic–plastic force of a sphere
+/// depends on E / σ_y0 through the size of the elastic core), σ_y0 identified
+/// (measured: 36.4 ± 2.2 MPa, the hardening trading with it on one curve), and
+/// CA's weak hardening flagged again. With E, σ_y0 and k free, Euler's
+/// relation replaces the σ_y0 run of every Jacobian.
 #[test]
 fn uniaxial_unconfined_curve_identifies_young_with_the_yield_stress() {
     let dir = scratch("uniaxial");
@@ -141,13 +144,23 @@ fn uniaxial_unconfined_curve_identifies_young_with_the_yield_stress() {
     let mut noise = Noise(0x0e_1a57);
     synthetic_curve(&dir, "u", "1:0:0", true, &ca, (step, reach), Some(&mut noise));
     let exp = Experiment::from_toml(&experiment(&dir, &[("u", "1:0:0", true, "x")], step)).unwrap();
-    let start = [(Param::Young, 1.3 * ca.young), (Param::SigmaY0, 0.7 * ca.sigma_y0)];
-    let r = done(fit::fit(&exp, &options(&dir.join("out"), &[Param::Young, Param::SigmaY0], &start, &[])).unwrap());
+    let start = [
+        (Param::Young, 1.3 * ca.young),
+        (Param::SigmaY0, 0.7 * ca.sigma_y0),
+        (Param::K, 1.3 * ca.k),
+        (Param::N, 0.7 * ca.n),
+    ];
+    let params = [Param::Young, Param::SigmaY0, Param::K, Param::N];
+    let r = done(fit::fit(&exp, &options(&dir.join("out"), &params, &start, &[])).unwrap());
     eprintln!("uniaxial, E free: {} iterations, {} runs, {:.1} s", r.iterations, r.runs_made, r.seconds);
-    within_two_sigma(&r, "young", ca.young);
-    within_two_sigma(&r, "sigma_y0", ca.sigma_y0);
+    eprintln!("{:?}", r.parameters.iter().map(|p| (p.name, p.value, p.std_error)).collect::<Vec<_>>());
+    for (name, truth) in [("young", ca.young), ("sigma_y0", ca.sigma_y0), ("k", ca.k), ("n", ca.n)] {
+        within_two_sigma(&r, name, truth);
+    }
     let e = estimate(&r, "young");
     assert!(e.identified && e.std_error < 0.1 * e.value, "{e:?}");
+    assert!(estimate(&r, "sigma_y0").identified, "{r:#?}");
+    assert!(!estimate(&r, "n").identified, "{r:#?}");
 }
 
 /// Requirement (issue: the CA preset's own curve returns the preset to 1e-3),

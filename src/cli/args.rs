@@ -240,7 +240,7 @@ pub struct FitArgs {
     /// along each parameter from the base material).
     #[arg(long, default_value = "")]
     pub start: String,
-    /// Bounds, e.g. n=0.1:3,k=0:100 (defaults: docs/fit.md).
+    /// Bounds within the default boxes, e.g. n=0.5:2,k=1:100 (defaults: docs/fit.md).
     #[arg(long, default_value = "")]
     pub bounds: String,
     /// Mesh of the model runs (replaces the experiment's; default coarse).

@@ -196,8 +196,8 @@ impl<'m, M: Material> Simulation<'m, M> {
     /// Start the Newton iteration of each step that ends at a load parameter of
     /// `guide` (mm) from the displacements given there, instead of extrapolating:
     /// the converged path of a run with nearby parameters (a finite-difference
-    /// neighbour in `fit`) is within Newton's quadratic range, so a step takes two
-    /// or three iterations instead of ten. Only the start changes: the step still
+    /// neighbour in `fit`) is within Newton's quadratic range, so a step takes one
+    /// or two iterations instead of about ten (measured on `coarse`, docs/fit.md). Only the start changes: the step still
     /// converges to the tolerances, from its own material history, and a failed
     /// guided attempt is tried again from the converged state as a failed
     /// extrapolation is. Not part of the checkpoint.
@@ -330,17 +330,17 @@ impl<'m, M: Material> Simulation<'m, M> {
             let retried = retry.take().is_some();
             let mut u0 = self.state.u.clone();
             let straight = last_increment * signed_inc > 0.0 && !self.turns(s, new_s);
-            let guided = if retried {
-                None
-            } else {
-                self.guide.iter().find(|(g, _)| (g - new_s).abs() <= 1e-12 * r).map(|(_, u)| u)
+            // A guide of another length (another mesh) is no start: it is ignored.
+            let guided = match retried {
+                true => None,
+                false => self.guide.iter().find(|(g, u)| (g - new_s).abs() <= 1e-12 * r && u.len() == u0.len()),
             };
-            let extrapolated = match (&self.state.previous_u, !retried && straight) {
-                _ if guided.is_some() => {
-                    u0.copy_from_slice(guided.expect("guided"));
+            let extrapolated = match (guided, &self.state.previous_u, !retried && straight) {
+                (Some((_, u)), _, _) => {
+                    u0.copy_from_slice(u);
                     true
                 }
-                (Some(prev), true) if !self.history.is_empty() => {
+                (None, Some(prev), true) if !self.history.is_empty() => {
                     let scale = signed_inc / last_increment;
                     for d in 0..u0.len() {
                         u0[d] += scale * (self.state.u[d] - prev[d]);

@@ -9,12 +9,12 @@ use triaxfem::fit::{self, Experiment, FitError, FitOptions, FitOutcome, Mode, Pa
 fn failure(e: &FitError) -> Failure {
     match e {
         FitError::Io { .. } | FitError::Plot(_) => Failure::Write,
-        FitError::Setup(_) => Failure::Internal,
+        FitError::Start(_) => Failure::Incomplete,
         _ => Failure::Input,
     }
 }
 
-/// `--bounds n=0.1:3,k=0:100`.
+/// `--bounds n=0.5:2,k=1:100`.
 fn parse_bounds(text: &str) -> Result<Vec<(Param, f64, f64)>, String> {
     let mut out = Vec::new();
     for item in text.split(',').filter(|s| !s.trim().is_empty()) {
