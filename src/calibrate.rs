@@ -546,7 +546,8 @@ pub fn fit(samples: &[Sample], initial: EtsParams, fixed: Fixed) -> Result<Fit, 
         .filter(|&k| {
             let sens =
                 samples.iter().map(|s| best.params.log_gradient(s.relative_volume)[k].powi(2)).sum::<f64>().sqrt();
-            sens < 1e-6 * scale
+            // Not above the threshold, NaN included (a gradient at an overflow).
+            sens.is_nan() || sens < 1e-6 * scale
         })
         .collect();
     if !undetermined.is_empty() {

@@ -576,7 +576,8 @@ pub struct RunKey {
 }
 
 impl RunKey {
-    /// The file name: FNV-1a 64 of the exact bits of every field.
+    /// The file name: FNV-1a 64 (the mesh fingerprint's hash) of the exact bits
+    /// of every field.
     fn file_name(&self) -> String {
         let text = format!(
             "{:?}|{}|{:x}|{:x}|{:x}|{:x}|{:x}|{}|{}",
@@ -590,12 +591,7 @@ impl RunKey {
             self.steps,
             self.mesh
         );
-        let mut h: u64 = 0xcbf29ce484222325;
-        for b in text.bytes() {
-            h ^= b as u64;
-            h = h.wrapping_mul(0x100000001b3);
-        }
-        format!("{h:016x}.json")
+        format!("{:016x}.json", crate::mesh::fnv1a(text.as_bytes()))
     }
 }
 
@@ -654,6 +650,9 @@ pub struct Model {
     mesh_name: String,
     dir: PathBuf,
     step: f64,
+    /// Steps of each curve's run: far enough for every curve of its group
+    /// (ratio and confinement), fixed by the experiment.
+    steps: Vec<usize>,
     jobs: usize,
     mode: Mode,
     cache: HashMap<String, Arc<RunResponse>>,
@@ -677,11 +676,25 @@ impl Model {
         let mesh = load_mesh(&exp.mesh, 1.0)?;
         let dir = dir.join("runs");
         std::fs::create_dir_all(&dir).map_err(|source| FitError::Io { path: dir.clone(), source })?;
+        let steps = exp
+            .curves
+            .iter()
+            .map(|c| {
+                let reach = exp
+                    .curves
+                    .iter()
+                    .filter(|o| o.ratio == c.ratio && o.unconfined == c.unconfined)
+                    .flat_map(|o| o.points.iter().map(|p| p.strain))
+                    .fold(0.0, f64::max);
+                ((reach / exp.step) * (1.0 - 1e-12)).ceil().max(1.0) as usize
+            })
+            .collect();
         Ok(Model {
             mesh,
             mesh_name: exp.mesh.clone(),
             dir,
             step: exp.step,
+            steps,
             jobs: jobs.max(1),
             mode,
             cache: HashMap::new(),
@@ -699,12 +712,6 @@ impl Model {
     /// `material`, long enough for every curve of `exp` in that group.
     fn key(&self, exp: &Experiment, curve: usize, material: &MaterialParams) -> RunKey {
         let c = &exp.curves[curve];
-        let reach = exp
-            .curves
-            .iter()
-            .filter(|o| o.ratio == c.ratio && o.unconfined == c.unconfined)
-            .flat_map(|o| o.points.iter().map(|p| p.strain))
-            .fold(0.0, f64::max);
         let s = material.sigma_y0;
         RunKey {
             rates: c.ratio.rates,
@@ -714,15 +721,19 @@ impl Model {
             k: material.k / s,
             n: material.n,
             step: self.step,
-            steps: ((reach / self.step) * (1.0 - 1e-12)).ceil().max(1.0) as usize,
+            steps: self.steps[curve],
             mesh: self.mesh.hash.clone(),
         }
     }
 
-    /// Model forces (N) at every sample of `exp` for each material; None for a
-    /// material whose run failed or was not made (`Shard`/`Plan` mode).
-    fn predict(&mut self, exp: &Experiment, materials: &[MaterialParams]) -> Vec<Option<DVector<f64>>> {
-        let samples = samples(exp);
+    /// Model forces (N) at every sample (`samples(exp)`) for each material; None
+    /// for a material whose run failed or was not made (`Shard`/`Plan` mode).
+    fn predict(
+        &mut self,
+        exp: &Experiment,
+        samples: &[Sample],
+        materials: &[MaterialParams],
+    ) -> Vec<Option<DVector<f64>>> {
         let keys: Vec<Vec<RunKey>> =
             materials.iter().map(|m| (0..exp.curves.len()).map(|c| self.key(exp, c, m)).collect()).collect();
         // The round: every distinct run these materials need, in order; the runs
@@ -984,7 +995,7 @@ impl FitProblem<'_> {
 impl Problem for FitProblem<'_> {
     fn residuals(&mut self, y: &[f64]) -> Option<DVector<f64>> {
         let m = self.material(y);
-        let f = self.model.predict(self.exp, std::slice::from_ref(&m)).pop()??;
+        let f = self.model.predict(self.exp, &self.samples, std::slice::from_ref(&m)).pop()??;
         Some(self.weighted(&f))
     }
 
@@ -1009,7 +1020,7 @@ impl Problem for FitProblem<'_> {
             steps.push(h);
             points.push(self.material(&yp));
         }
-        let f = self.model.predict(self.exp, &points);
+        let f = self.model.predict(self.exp, &self.samples, &points);
         let base = f[0].clone()?;
         let mut jac = DMatrix::zeros(self.samples.len(), y.len());
         let mut next = 1;
@@ -1201,7 +1212,7 @@ pub fn fit(exp: &Experiment, opts: &FitOptions) -> Result<FitOutcome, FitError> 
                 })
                 .collect();
             let materials: Vec<MaterialParams> = candidates.iter().map(|t| problem.material(&internal(t))).collect();
-            let f = problem.model.predict(&exp, &materials);
+            let f = problem.model.predict(&exp, &problem.samples, &materials);
             for (t, f) in candidates.iter().zip(f) {
                 if let Some(f) = f {
                     let c = problem.weighted(&f).norm_squared();
