@@ -52,6 +52,7 @@ fn benches(c: &mut Criterion) {
         b.iter(|| {
             assembler
                 .assemble(
+                    None,
                     &mut points,
                     nq,
                     |c, pts, local| {

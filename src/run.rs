@@ -73,6 +73,12 @@ pub struct RunConfig {
     /// BCC and FCC add their neighbours' planes (`crate::packing`).
     #[serde(default)]
     pub packing: Packing,
+    /// Solve the linear system of the mirror-symmetric solution only, when the
+    /// ratio has equal entries and the mesh is symmetric (`--symmetry`,
+    /// `solver::symmetry`; runs recorded before the option solved the octant
+    /// system).
+    #[serde(default)]
+    pub symmetry: bool,
 }
 
 fn double_precision() -> Method {
@@ -113,6 +119,7 @@ impl RunConfig {
             debug_newton: false,
             method: SolverSettings::default().method,
             packing: Packing::Sc,
+            symmetry: SolverSettings::default().symmetry,
         }
     }
 
@@ -226,6 +233,9 @@ pub struct RunResult {
     pub timing: Timing,
     pub counters: Counters,
     pub factor: FactorStats,
+    /// How many axis permutations the linear solve was reduced by (1: the octant
+    /// system; 2 for 5:5:c, 6 for 5:5:5, `solver::symmetry`).
+    pub symmetry_group: usize,
 }
 
 pub fn load_mesh(spec: &str, radius: f64) -> Result<Mesh, MeshError> {
@@ -319,6 +329,7 @@ pub fn execute_from(
         max_step: config.max_step,
         debug_newton: config.debug_newton,
         method: config.method,
+        symmetry: config.symmetry,
         ..Default::default()
     };
     let mut sim = match &config.path {
@@ -413,6 +424,7 @@ pub fn execute_from(
         timing: sim.timing,
         counters: sim.counters,
         factor: sim.factor_stats(),
+        symmetry_group: sim.symmetry_group().len(),
     })
 }
 
@@ -449,6 +461,7 @@ pub fn inputs_json(config: &RunConfig) -> serde_json::Value {
         "unload": config.unload,
         "path": config.path,
         "packing": config.packing,
+        "symmetry": config.symmetry,
     })
 }
 
@@ -471,6 +484,10 @@ fn summary_json(config: &RunConfig, mesh: &Mesh, sim: &Simulation, outcome: &Out
             "fnv1a64": mesh.hash,
         },
         "solver": sim.settings,
+        "linear_system": {
+            "dofs": sim.factor_stats().dofs,
+            "mirror_permutations": sim.symmetry_group(),
+        },
         "definitions": definitions_json(config.packing),
         "packing": packing_json(config.packing),
         "final": sim.history.last(),

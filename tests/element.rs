@@ -91,6 +91,7 @@ fn tangent_checked_against_finite_differences<M: triaxfem::material::Material>(
 /// Global tangent `k` and residual `r` at `u` (trial states into `points`).
 fn assemble(asm: &Assembler, model: &CellModel, u: &[f64], points: &mut [MaterialPoint], k: &mut [f64], r: &mut [f64]) {
     asm.assemble(
+        None,
         points,
         model.geometry.n_quad(),
         |c, pts, local| {
@@ -380,6 +381,8 @@ impl triaxfem::material::Material for Skewed {
     type State = ();
     const STATE_VALUES: usize = 0;
 
+    fn mirror_state(_: &(), _: &[usize; 3]) {}
+
     fn update(
         &self,
         f: &Matrix3<f64>,
@@ -469,6 +472,7 @@ fn element_tangents_of_a_non_symmetric_material_match_finite_differences() {
 /// coarse to ε = 0.01, in every step, once the contact set has settled (ratio
 /// below 1e-3), each residual ratio is below `100 r_k²` (pairs within 100× of the
 /// 1e-12 round-off floor left out). A symmetrised tangent would converge linearly.
+/// The material is anisotropic, so no mirror reduction is used.
 #[test]
 fn a_non_symmetric_material_runs_on_lu_with_quadratic_newton() {
     use triaxfem::solver::stepper::{Outcome, Simulation, SolverSettings, StopCriteria};
@@ -477,6 +481,10 @@ fn a_non_symmetric_material_runs_on_lu_with_quadratic_newton() {
     let mut sim = Simulation::new(&mesh, skewed(), "5:5:5".parse().unwrap(), false, settings).unwrap();
     assert_eq!(sim.settings.method, Method::Lu);
     assert_eq!(sim.settings.krylov_max_iterations, 0);
+    // Not isotropic: swapping two axes does not map its solutions onto solutions,
+    // so 5:5:5 is solved on the whole octant (with the reduction Newton stalls at
+    // a residual ratio of 3.4).
+    assert_eq!(sim.symmetry_group().len(), 1, "no mirror reduction for an anisotropic material");
     let stop = StopCriteria::at_strain(0.01, 100);
     let mut traces = Vec::new();
     let outcome = sim.run(&stop, 0.0025, |s, _| {

@@ -123,11 +123,14 @@ fn force_strain_curves_follow_the_fenicsx_reference() {
     let mut worst = Vec::new();
     for (k, theirs, ours, point_area) in results {
         let case = &CASES[k];
-        // triaxfem's own history along the reference path is guarded bit for bit
-        // (recorded before the solver core was split).
-        common::assert_history_matches_fixture(
+        // triaxfem's own history along the reference path is guarded by a
+        // fixture of the octant solve (recorded before the solver core was
+        // split); the default reduced symmetric solve follows it to the Newton
+        // residual tolerance with the same iterations (`tests/regression.rs`).
+        common::assert_history_close_to_fixture(
             &format!("fenicsx-path-{}-{}.csv", case.mesh, case.name),
             &history_csv(&ours),
+            SolverSettings::default().residual_tol,
         );
         let mut max_err = 0.0_f64;
         let mut compared = 0;
@@ -215,7 +218,7 @@ fn unloading_follows_the_fenicsx_reference() {
 /// the force of one contact of every plane that carries load, along the
 /// reference's load path, within the bound above (the octant's share of the
 /// contact area in place of the punch's). triaxfem's own history along the path
-/// is guarded bit for bit by a fixture.
+/// is guarded by a fixture (to the Newton tolerance, as above).
 #[test]
 fn packings_follow_the_fenicsx_reference() {
     let coarse = Mesh::shipped("coarse", 1.0).unwrap().unwrap();
@@ -244,9 +247,10 @@ fn packings_follow_the_fenicsx_reference() {
         handles.into_iter().map(|h| h.join().unwrap()).collect()
     });
     for (packing, name, theirs, ours, point_area) in results {
-        common::assert_history_matches_fixture(
+        common::assert_history_close_to_fixture(
             &format!("fenicsx-path-coarse-{name}.csv"),
             &triaxfem::output::history_csv_for(&ours, packing),
+            SolverSettings::default().residual_tol,
         );
         let (mut compared, mut worst) = (0, 0.0_f64);
         for r in &theirs {

@@ -3,7 +3,9 @@
 //! recorded with the code before the solver core was split (commit 342274f) and
 //! matched through that work; it was re-recorded once, when the single-precision
 //! factor became the default (issue 16: same 62 steps and Newton iterations,
-//! forces moved by at most 2.6e-11 relative).
+//! forces moved by at most 2.6e-11 relative). The fixture is of the octant
+//! solve; the default reduced symmetric solve (`solver::symmetry`) must follow it
+//! to the Newton tolerance with the same steps and iterations.
 
 mod common;
 
@@ -17,14 +19,38 @@ use triaxfem::run::{execute, RunConfig};
 #[test]
 fn default_case_on_coarse_is_bit_identical_to_the_recorded_history() {
     let out = common::temp_dir("regression-5-5-2");
+    let history = default_case_on_coarse(&out, false);
+    common::assert_history_matches_fixture("history-5-5-2-ca-coarse.csv", &history);
+}
+
+/// The history of `--ratio 5:5:2` (CA) on `coarse` to D = 0.95, with the
+/// reduced symmetric solve or the octant one.
+fn default_case_on_coarse(out: &std::path::Path, symmetry: bool) -> String {
     let config = RunConfig {
         vtk: VtkOutput::Off,
         plots: false,
         threads: 2,
-        ..RunConfig::new("5:5:2".parse().unwrap(), MaterialParams::preset("ca").unwrap(), "coarse", out.clone())
+        symmetry,
+        ..RunConfig::new("5:5:2".parse().unwrap(), MaterialParams::preset("ca").unwrap(), "coarse", out.to_path_buf())
     };
     let result = execute(&config, |_, _, _| true).unwrap();
     assert!(matches!(result.outcome, triaxfem::solver::stepper::Outcome::Completed { .. }));
-    let history = std::fs::read_to_string(out.join("history.csv")).unwrap();
-    common::assert_history_matches_fixture("history-5-5-2-ca-coarse.csv", &history);
+    assert_eq!(result.symmetry_group, if symmetry { 2 } else { 1 }, "5:5:2 is symmetric under x <-> y");
+    std::fs::read_to_string(out.join("history.csv")).unwrap()
+}
+
+/// Requirement (issue 16, mirror symmetry): the default solve, reduced to the
+/// unknowns of the x <-> y symmetric solution, gives the recorded octant history
+/// with the same steps and Newton iterations and every value within the Newton
+/// residual tolerance (1e-7 of its column's largest; measured 3e-11), and F_x =
+/// F_y exactly.
+#[test]
+fn the_symmetric_solve_follows_the_recorded_octant_history() {
+    let out = common::temp_dir("regression-5-5-2-symmetric");
+    let history = default_case_on_coarse(&out, true);
+    let tol = triaxfem::solver::stepper::SolverSettings::default().residual_tol;
+    let worst = common::assert_history_close_to_fixture("history-5-5-2-ca-coarse.csv", &history, tol);
+    eprintln!("largest relative difference from the octant history: {worst:.2e}");
+    let records = triaxfem::output::read_history(&out.join("history.csv")).unwrap();
+    assert!(records.iter().all(|r| r.force[0] == r.force[1]), "F_x = F_y bit for bit");
 }

@@ -104,6 +104,13 @@ pub struct RunArgs {
     /// preconditioner of CG on the double-precision tangent; half the memory).
     #[arg(long, value_enum, default_value = "single")]
     pub factor: FactorArg,
+    /// Mirror symmetry beyond the octant: with `on`, a ratio with equal entries
+    /// (5:5:2, 5:1:1: half the unknowns; 5:5:5: a sixth) on a mesh that maps onto
+    /// itself when those axes are swapped solves the linear system of the
+    /// symmetric solution only; outputs stay those of the octant. Ignored where
+    /// there is no such symmetry.
+    #[arg(long, value_enum, default_value = "on")]
+    pub symmetry: SymmetryArg,
     /// The lattice the particle sits in: sc (six neighbours on the axes: the
     /// triaxial tester), bcc (8 nearest along <111>, 6 second along <100>) or fcc
     /// (12 nearest along <110>, 6 second along <100>). The cell deforms with the
@@ -302,6 +309,18 @@ impl FactorArg {
             FactorArg::Double => triaxfem::solver::linear::Method::Cholesky,
             FactorArg::Single => triaxfem::solver::linear::Method::Cholesky32,
         }
+    }
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+pub enum SymmetryArg {
+    On,
+    Off,
+}
+
+impl SymmetryArg {
+    pub fn on(self) -> bool {
+        matches!(self, SymmetryArg::On)
     }
 }
 

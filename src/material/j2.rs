@@ -74,6 +74,16 @@ impl Material for J2Hencky {
         true
     }
 
+    /// Hencky elasticity and J2 flow depend on `F` through invariants of the
+    /// elastic left stretch and the Kirchhoff stress only.
+    fn is_isotropic(&self) -> bool {
+        true
+    }
+
+    fn mirror_state(state: &J2State, p: &[usize; 3]) -> J2State {
+        J2State { cp_inv: super::permute_tensor(&state.cp_inv, p), eqps: state.eqps }
+    }
+
     fn equivalent_plastic_strain(state: &J2State) -> f64 {
         state.eqps
     }

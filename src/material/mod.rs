@@ -61,6 +61,19 @@ pub trait Material: Sync + Send {
     /// Whether `∂P/∂F` is major-symmetric, `A_iJkL = A_kLiJ` (the model derives
     /// from a potential).
     fn has_symmetric_tangent(&self) -> bool;
+    /// Whether the response is isotropic (`P(Q F Qᵀ) = Q P(F) Qᵀ` for every
+    /// orthogonal `Q`), so that swapping two axes maps solutions onto solutions
+    /// and the mirror reduction of the linear solve (`solver::symmetry`) is exact.
+    /// A model with a preferred direction answers `false` (the default) and is
+    /// always solved on the whole octant.
+    fn is_isotropic(&self) -> bool {
+        false
+    }
+    /// The state at the mirror image of a point under the axis permutation `p`
+    /// (a point `x` maps to `y` with `y[p[i]] = x[i]`): for an isotropic model,
+    /// its tensors with their components permuted the same way (`A'_{p(i) p(j)} =
+    /// A_ij`), its scalars unchanged. Used only when [`Material::is_isotropic`].
+    fn mirror_state(state: &Self::State, p: &[usize; 3]) -> Self::State;
     /// The equivalent plastic strain of a state (0 for a model without one).
     fn equivalent_plastic_strain(state: &Self::State) -> f64;
     /// A state as `STATE_VALUES` raw values (exact: the checkpoint keeps their bits).
@@ -72,4 +85,16 @@ pub trait Material: Sync + Send {
     /// A stress that marks the onset of inelasticity (MPa): the scale of Newton's
     /// force floor `1e-6 σ R²`.
     fn initial_yield(&self) -> f64;
+}
+
+/// `A'` with `A'_{p(i) p(j)} = A_ij`: a tensor's components under the axis
+/// permutation `p` (a point `x` maps to `y` with `y[p[i]] = x[i]`).
+pub fn permute_tensor(a: &Matrix3<f64>, p: &[usize; 3]) -> Matrix3<f64> {
+    let mut out = Matrix3::zeros();
+    for i in 0..3 {
+        for j in 0..3 {
+            out[(p[i], p[j])] = a[(i, j)];
+        }
+    }
+    out
 }

@@ -110,8 +110,12 @@ impl Assembler {
     /// (and residual rows) of a contiguous range of nodes and adds every cell's
     /// contribution to them in cell order, so each entry still receives its terms
     /// in the order of the serial loop.
+    ///
+    /// With `skip`, only the cells `c` with `!skip[c]` are integrated and
+    /// scattered (the others' states are left as they are).
     pub fn assemble<S, E, F>(
         &self,
+        skip: Option<&[bool]>,
         states: &mut [S],
         states_per_cell: usize,
         kernel: F,
@@ -142,6 +146,9 @@ impl Assembler {
                 .zip(block_states.par_chunks_mut(states_per_cell))
                 .enumerate()
                 .filter_map(|(i, (local, st))| {
+                    if skip.is_some_and(|skip| skip[start + i]) {
+                        return None;
+                    }
                     local.clear();
                     kernel(start + i, st, local).err().map(|e| (start + i, e))
                 })
@@ -149,7 +156,7 @@ impl Assembler {
             if let Some(f) = failure {
                 return Err(f);
             }
-            self.scatter(start, &locals[..count], (0, n_nodes), matrix.as_deref_mut(), residual, parts);
+            self.scatter(start, &locals[..count], skip, (0, n_nodes), matrix.as_deref_mut(), residual, parts);
         }
         Ok(())
     }
@@ -158,10 +165,12 @@ impl Assembler {
     /// restricted to nodes `n0..n1` (`matrix` and `residual` are those nodes'
     /// columns and rows), split recursively into `parts` node ranges of about equal
     /// non-zeros that run in parallel (disjoint slices, no allocation).
+    #[allow(clippy::too_many_arguments)]
     fn scatter(
         &self,
         start: usize,
         locals: &[Local],
+        skip: Option<&[bool]>,
         (n0, n1): (usize, usize),
         matrix: Option<&mut [f64]>,
         residual: &mut [f64],
@@ -181,8 +190,8 @@ impl Assembler {
                 None => (None, None),
             };
             rayon::join(
-                || self.scatter(start, locals, (n0, mid), m_left, r_left, half),
-                || self.scatter(start, locals, (mid, n1), m_right, r_right, parts - half),
+                || self.scatter(start, locals, skip, (n0, mid), m_left, r_left, half),
+                || self.scatter(start, locals, skip, (mid, n1), m_right, r_right, parts - half),
             );
             return;
         }
@@ -192,6 +201,9 @@ impl Assembler {
         let mut matrix = matrix;
         for (i, local) in locals.iter().enumerate() {
             let c = start + i;
+            if skip.is_some_and(|skip| skip[c]) {
+                continue;
+            }
             let rank = &self.rank[c * npe * npe..(c + 1) * npe * npe];
             for (b, &nb) in self.cell(c).iter().enumerate() {
                 if nb < n0 || nb >= n1 {

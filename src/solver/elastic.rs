@@ -121,6 +121,7 @@ impl<'m> ElasticProblem<'m> {
         let mut states = vec![(); self.mesh.n_cells()];
         let npe = self.mesh.kind.nodes();
         let result: Result<(), (usize, ())> = self.assembler.assemble(
+            None,
             &mut states,
             1,
             |c, _st, local| {

@@ -407,7 +407,7 @@ impl<M: Material> Simulation<'_, M> {
         let u = self.state.u.clone();
         let planes = self.planes(self.state.path_parameter);
         let saved = self.state.points.clone();
-        let _ = self.assemble(&u, &planes, false);
+        let _ = self.assemble_cells(&u, &planes, false, true);
         // Remove the contact part: only internal forces are reactions of the rollers.
         let mut contact = vec![0.0; u.len()];
         self.contact.residual(&self.mesh.coords, &u, &self.contact_load(&planes), &mut contact);

@@ -17,3 +17,4 @@ pub mod settings;
 pub mod sparse;
 pub mod state;
 pub mod stepper;
+pub mod symmetry;

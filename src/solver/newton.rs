@@ -21,15 +21,16 @@
 use std::time::Instant;
 
 use crate::contact::{ContactLoad, ContactSummary, Planes};
-use crate::material::Material;
+use crate::material::{permute_tensor, Material};
 
 use super::assembly::apply_constraints;
-use super::finite::{cell_kernel, CellModel};
+use super::finite::{cell_kernel, CellModel, MaterialPoint, PointOutput};
 use super::krylov;
 use super::linear::LinearError;
 use super::settings::StepFailure;
 use super::sparse::FaceLocal;
 use super::stepper::Simulation;
+use super::symmetry::{AxisPermutation, CellMirror};
 
 /// CG iterations allowed on a correction preconditioned with a fresh
 /// single-precision factor before the step counts as failed.
@@ -55,10 +56,17 @@ pub struct NewtonWork {
     base: Vec<f64>,
     cg: krylov::CgWorkspace,
     factor_signature: Option<u64>,
+    /// The reduced tangent and right-hand side (`solver::symmetry`), empty when
+    /// the octant system is solved.
+    reduced_tangent: Vec<f64>,
+    reduced_rhs: Vec<f64>,
 }
 
 impl NewtonWork {
-    pub fn new(n_dofs: usize, nnz: usize) -> Self {
+    /// Work arrays for an octant system of `n_dofs` and `nnz` entries, and a
+    /// reduced one of `reduced = (dofs, entries)` if the symmetry is used.
+    pub fn new(n_dofs: usize, nnz: usize, reduced: Option<(usize, usize)>) -> Self {
+        let (reduced_dofs, reduced_nnz) = reduced.unwrap_or((0, 0));
         NewtonWork {
             tangent: vec![0.0; nnz],
             residual: vec![0.0; n_dofs],
@@ -66,6 +74,24 @@ impl NewtonWork {
             base: vec![0.0; n_dofs],
             cg: krylov::CgWorkspace::default(),
             factor_signature: None,
+            reduced_tangent: vec![0.0; reduced_nnz],
+            reduced_rhs: vec![0.0; reduced_dofs],
+        }
+    }
+}
+
+/// Set every image cell's trial states and outputs to its representative's,
+/// mirrored (`solver::symmetry::CellMirror`).
+fn mirror_points<M: Material>(points: &mut [MaterialPoint<M::State>], cells: &CellMirror, group: &[AxisPermutation]) {
+    let nq = cells.n_quad;
+    for (c, source) in cells.source.iter().enumerate() {
+        let Some((rep, g)) = *source else { continue };
+        let p = &group[g];
+        for q in 0..nq {
+            let from = points[rep * nq + cells.point_of[c * nq + q]];
+            let to = &mut points[c * nq + q];
+            to.trial = M::mirror_state(&from.trial, p);
+            to.output = PointOutput { cauchy: permute_tensor(&from.output.cauchy, p), j: from.output.j };
         }
     }
 }
@@ -77,28 +103,60 @@ impl<M: Material> Simulation<'_, M> {
     }
 
     /// Assemble `R` (and `K`) at `u` into the work arrays; trial states are written.
+    ///
+    /// With the mirror reduction and its cell orbits (`solver::symmetry`), only
+    /// the representative cells are integrated, each `|G|` times, so that the
+    /// work arrays hold what the reduction needs (`Tᵀ` of them is `Tᵀ R` of the
+    /// whole octant) but not the octant's own residual; the image cells' material
+    /// points are then the representatives' mirrored.
     pub(crate) fn assemble(
         &mut self,
         u: &[f64],
         planes: &Planes,
         tangent: bool,
     ) -> Result<ContactSummary, StepFailure> {
+        self.assemble_cells(u, planes, tangent, false)
+    }
+
+    /// [`Self::assemble`], every cell integrated once if `whole` (the octant's own
+    /// residual, for the rollers' reactions).
+    pub(crate) fn assemble_cells(
+        &mut self,
+        u: &[f64],
+        planes: &Planes,
+        tangent: bool,
+        whole: bool,
+    ) -> Result<ContactSummary, StepFailure> {
         let t0 = Instant::now();
         let model = CellModel { geometry: &self.geometry, material: &self.material, element: self.settings.element };
         let asm = &self.assembler;
         let npe = self.mesh.kind.nodes();
         let work = &mut self.work;
+        let mirror = match (&self.reduction, whole) {
+            (Some(r), false) => r.cells.as_ref().map(|cells| (cells, r.group.len() as f64)),
+            _ => None,
+        };
         let result = asm.assemble(
+            mirror.map(|(cells, _)| &cells.is_image[..]),
             &mut self.state.points,
             self.geometry.n_quad(),
             |c, pts, local| {
+                let weight = mirror.map_or(1.0, |(_, size)| size);
                 let mut ue = [0.0; 30];
                 asm.gather(c, u, &mut ue[..3 * npe]);
-                cell_kernel(&model, c, &ue[..3 * npe], pts, local, tangent)
+                cell_kernel(&model, c, &ue[..3 * npe], pts, local, tangent)?;
+                if weight != 1.0 {
+                    local.stiffness.iter_mut().for_each(|v| *v *= weight);
+                    local.residual.iter_mut().for_each(|v| *v *= weight);
+                }
+                Ok(())
             },
             if tangent { Some(&mut work.tangent) } else { None },
             &mut work.residual,
         );
+        if let (Some((cells, _)), Ok(())) = (mirror, &result) {
+            mirror_points::<M>(&mut self.state.points, cells, &self.reduction.as_ref().expect("mirrored").group);
+        }
         self.timing.assembly_s += t0.elapsed().as_secs_f64();
         if let Err((c, failure)) = result {
             return Err(StepFailure::Material { element: self.mesh.cell_tags[c], failure });
@@ -116,7 +174,14 @@ impl<M: Material> Simulation<'_, M> {
         Ok(summary)
     }
 
+    /// `‖R‖` on the free DOFs; with the mirror reduction, of the residual's
+    /// symmetric part (`solver::symmetry::Reduction::symmetric_norm`: the same
+    /// for a symmetric residual, without the round-off no symmetric correction
+    /// can remove).
     fn residual_norm(&self) -> f64 {
+        if let Some(reduction) = &self.reduction {
+            return reduction.symmetric_norm(&self.work.residual);
+        }
         self.work.residual.iter().zip(&self.dofs.fixed).filter(|(_, &f)| !f).map(|(v, _)| v * v).sum::<f64>().sqrt()
     }
 
@@ -156,7 +221,11 @@ impl<M: Material> Simulation<'_, M> {
         let krylov_tol = self.settings.krylov_tol.max((0.1 * self.settings.residual_tol / ratio).min(1e-2));
         let t0 = Instant::now();
         let mut solve_s = 0.0;
-        let (pattern, k, solver) = (&self.assembler.pattern, &self.work.tangent, &mut self.solver);
+        let (pattern, k) = match &self.reduction {
+            Some(reduction) => (&reduction.pattern, &self.work.reduced_tangent),
+            None => (&self.assembler.pattern, &self.work.tangent),
+        };
+        let solver = &mut self.solver;
         let result = krylov::pcg(
             &mut self.work.cg,
             rhs,
@@ -180,6 +249,56 @@ impl<M: Material> Simulation<'_, M> {
             rhs.copy_from_slice(&self.work.cg.x);
         }
         result.is_ok()
+    }
+
+    /// Solve `K du = rhs` for the Newton correction (the tangent in the work
+    /// arrays, contact set `signature`, residual ratio `ratio`); on success `rhs`
+    /// holds `du`, zero on the rollers. The octant system gets its rollers by
+    /// value changes; with the symmetry (`solver::symmetry`) the reduced system
+    /// `Tᵀ K T dv = Tᵀ rhs` is solved instead and `du = T dv`.
+    fn solve_correction(&mut self, rhs: &mut [f64], signature: u64, ratio: f64) -> Result<(), StepFailure> {
+        let Some(reduction) = &self.reduction else {
+            apply_constraints(&self.assembler.pattern, &mut self.work.tangent, rhs, &self.dofs.fixed);
+            return self.solve_system(rhs, signature, ratio);
+        };
+        reduction.reduce_matrix(&self.work.tangent, &mut self.work.reduced_tangent);
+        let mut reduced = std::mem::take(&mut self.work.reduced_rhs);
+        reduction.reduce_vector(rhs, &mut reduced);
+        let result = self.solve_system(&mut reduced, signature, ratio);
+        if let Some(reduction) = &self.reduction {
+            reduction.expand(&reduced, rhs);
+        }
+        self.work.reduced_rhs = reduced;
+        result
+    }
+
+    /// Solve the system the Newton loop factorises (the constrained octant
+    /// tangent, or the reduced one) for `rhs` in place: by CG with the last
+    /// factor when the gate allows it, else by a fresh factorisation.
+    fn solve_system(&mut self, rhs: &mut [f64], signature: u64, ratio: f64) -> Result<(), StepFailure> {
+        if self.solve_reusing_factor(rhs, signature, ratio) {
+            return Ok(());
+        }
+        let t0 = Instant::now();
+        let values = if self.reduction.is_some() { &self.work.reduced_tangent } else { &self.work.tangent };
+        self.solver.factorize(values)?;
+        self.work.factor_signature = Some(signature);
+        self.counters.factorizations += 1;
+        self.timing.factorization_s += t0.elapsed().as_secs_f64();
+        if self.solver.preconditions_only() {
+            // A single-precision factor is a preconditioner only: CG on the
+            // double-precision tangent (1–2 iterations, measured).
+            if !self.cg_with_factor(rhs, ratio, SINGLE_PRECISION_CG_LIMIT) {
+                return Err(StepFailure::Linear(LinearError::Internal(
+                    "CG preconditioned with the single-precision factor did not converge".into(),
+                )));
+            }
+        } else {
+            let t1 = Instant::now();
+            self.solver.solve(rhs)?;
+            self.timing.solve_s += t1.elapsed().as_secs_f64();
+        }
+        Ok(())
     }
 
     /// Solve the equilibrium at the planes `planes`, starting from `u`.
@@ -239,27 +358,7 @@ impl<M: Material> Simulation<'_, M> {
                 for (d, v) in rhs.iter_mut().zip(&self.work.residual) {
                     *d = -v;
                 }
-                apply_constraints(&self.assembler.pattern, &mut self.work.tangent, &mut rhs, &self.dofs.fixed);
-                if !self.solve_reusing_factor(&mut rhs, summary.signature, ratio) {
-                    let t0 = Instant::now();
-                    self.solver.factorize(&self.work.tangent)?;
-                    self.work.factor_signature = Some(summary.signature);
-                    self.counters.factorizations += 1;
-                    self.timing.factorization_s += t0.elapsed().as_secs_f64();
-                    if self.solver.preconditions_only() {
-                        // A single-precision factor is a preconditioner only: CG on
-                        // the double-precision tangent (1–2 iterations, measured).
-                        if !self.cg_with_factor(&mut rhs, ratio, SINGLE_PRECISION_CG_LIMIT) {
-                            return Err(StepFailure::Linear(LinearError::Internal(
-                                "CG preconditioned with the single-precision factor did not converge".into(),
-                            )));
-                        }
-                    } else {
-                        let t1 = Instant::now();
-                        self.solver.solve(&mut rhs)?;
-                        self.timing.solve_s += t1.elapsed().as_secs_f64();
-                    }
-                }
+                self.solve_correction(&mut rhs, summary.signature, ratio)?;
                 iterations += 1;
                 // Line search on ‖R‖: full step unless the residual grows. Only the
                 // full step assembles the tangent with the residual; a shorter

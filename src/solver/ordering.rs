@@ -21,6 +21,13 @@ static METIS_LOCK: Mutex<()> = Mutex::new(());
 /// Nested-dissection forward permutation of the DOFs (`3 per node`), or `None` if
 /// METIS failed (the caller falls back to minimum degree).
 pub fn nested_dissection(graph: &NodeGraph) -> Option<Vec<usize>> {
+    let nodes = node_nested_dissection(graph)?;
+    Some(nodes.iter().flat_map(|&node| [3 * node, 3 * node + 1, 3 * node + 2]).collect())
+}
+
+/// Nested-dissection forward permutation of the vertices of `graph`
+/// (`perm[new] = old`), or `None` if METIS failed.
+pub fn node_nested_dissection(graph: &NodeGraph) -> Option<Vec<usize>> {
     let n = graph.n_nodes();
     if n == 0 {
         return Some(Vec::new());
@@ -60,10 +67,5 @@ pub fn nested_dissection(graph: &NodeGraph) -> Option<Vec<usize>> {
     if status != metis_sys::rstatus_et_METIS_OK {
         return None;
     }
-    let mut dofs = Vec::with_capacity(3 * n);
-    for &node in &perm {
-        let node = node as usize;
-        dofs.extend([3 * node, 3 * node + 1, 3 * node + 2]);
-    }
-    Some(dofs)
+    Some(perm.iter().map(|&node| node as usize).collect())
 }

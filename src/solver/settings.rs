@@ -46,6 +46,10 @@ pub struct SolverSettings {
     /// is halved until it is shorter than this (dominant strain), so that the
     /// strain of each lift-off is known to within it.
     pub liftoff_tol: f64,
+    /// Solve the linear system of the symmetric solution only when the load
+    /// path and the mesh have a mirror symmetry beyond the octant (two equal
+    /// punch strains: half the unknowns; three: a sixth), `solver::symmetry`.
+    pub symmetry: bool,
     /// Print every Newton iteration to standard error (`--debug-newton`).
     pub debug_newton: bool,
 }
@@ -74,6 +78,10 @@ impl Default for SolverSettings {
             krylov_tol: 1e-8,
             krylov_reuse_ratio: 1e-2,
             liftoff_tol: 1e-7,
+            // Half the unknowns for 5:5:c and 5:b:b, a sixth for 5:5:5: the default
+            // run on `medium` 203 → 98 s, the same steps, iterations and
+            // factorisations, forces within 2e-11 (docs/performance.md).
+            symmetry: true,
             debug_newton: false,
         }
     }

@@ -24,6 +24,13 @@ impl NodeGraph {
                 lists[a].extend_from_slice(cell);
             }
         }
+        Self::from_lists(lists)
+    }
+
+    /// The graph whose vertex `a` has the neighbours `lists[a]` (in any order,
+    /// repeats allowed; sorted and deduplicated here).
+    pub fn from_lists(lists: Vec<Vec<usize>>) -> Self {
+        let n_nodes = lists.len();
         let mut xadj = Vec::with_capacity(n_nodes + 1);
         let mut adj = Vec::new();
         xadj.push(0);
@@ -70,7 +77,12 @@ impl Pattern {
                 col_ptr.push(row_idx.len());
             }
         }
-        let n = 3 * n_nodes;
+        Self::from_columns(3 * n_nodes, col_ptr, row_idx)
+    }
+
+    /// The pattern of `n` columns with (sorted) rows `row_idx[col_ptr[c]..col_ptr[c + 1]]`,
+    /// every diagonal entry among them.
+    pub fn from_columns(n: usize, col_ptr: Vec<usize>, row_idx: Vec<usize>) -> Self {
         let diag = (0..n)
             .map(|c| {
                 col_ptr[c]

@@ -40,6 +40,7 @@ use super::newton::NewtonWork;
 use super::ordering;
 use super::sparse::FaceBlocks;
 use super::state::{Leg, RunState};
+use super::symmetry::{self, Reduction};
 
 pub use super::measures::StepRecord;
 pub use super::settings::{Counters, Outcome, SolverSettings, StepFailure, StopCriteria, Timing};
@@ -73,6 +74,8 @@ pub struct Simulation<'m, M: Material = J2Hencky> {
     /// The lattice whose neighbours are the planes (SC: the triaxial tester).
     pub(crate) packing: Packing,
     pub(crate) solver: LinearSolver,
+    /// The mirror symmetry the linear solve uses (`solver::symmetry`), if any.
+    pub(crate) reduction: Option<Reduction>,
     /// Contact penalty ε (MPa/mm).
     pub(crate) penalty: f64,
     pub(crate) work: NewtonWork,
@@ -124,7 +127,12 @@ impl<'m, M: Material> Simulation<'m, M> {
         let dofs = DofMap::symmetry(mesh);
         let contact = ContactSurface::new(mesh);
         let contact_blocks = FaceBlocks::new(&assembler.graph, contact.faces(), mesh.kind.face_nodes())?;
-        let order = ordering::nested_dissection(&assembler.graph);
+        let group = symmetry::load_group(&path, present);
+        // The mirror reduction is exact only for an isotropic material.
+        let reduction = match settings.symmetry && material.is_isotropic() {
+            true => Reduction::new(mesh, &dofs, &assembler.pattern, &group, &geometry.shape),
+            false => None,
+        };
         // The factorisation runs on one thread whatever `threads` says: faer's parallel
         // supernodal kernels are not guaranteed to round identically for different
         // thread counts, and two threads measured no faster on this 2-core machine
@@ -137,10 +145,21 @@ impl<'m, M: Material> Simulation<'m, M> {
             settings.method = Method::Lu;
             settings.krylov_max_iterations = 0;
         }
-        let solver = LinearSolver::new(&assembler.pattern, order.as_deref(), settings.method, 1)?;
+        let solver = match &reduction {
+            Some(reduction) => {
+                let orbits = ordering::node_nested_dissection(&reduction.orbit_graph(&assembler.graph));
+                let order = orbits.map(|o| reduction.dof_order(&o));
+                LinearSolver::new(&reduction.pattern, order.as_deref(), settings.method, 1)?
+            }
+            None => {
+                let order = ordering::nested_dissection(&assembler.graph);
+                LinearSolver::new(&assembler.pattern, order.as_deref(), settings.method, 1)?
+            }
+        };
         let penalty = settings.penalty_factor * material.young_modulus() / mesh.radius;
         let n = assembler.n_dofs();
-        let work = NewtonWork::new(n, assembler.pattern.nnz());
+        let reduced_sizes = reduction.as_ref().map(|r| (r.n_dofs(), r.pattern.nnz()));
+        let work = NewtonWork::new(n, assembler.pattern.nnz(), reduced_sizes);
         let state = RunState::new(n, mesh.n_cells() * geometry.n_quad(), contact.n_points());
         let timing = Timing { setup_s: t0.elapsed().as_secs_f64(), ..Default::default() };
         Ok(Simulation {
@@ -162,6 +181,7 @@ impl<'m, M: Material> Simulation<'m, M> {
             planes_in_use: present,
             packing: Packing::Sc,
             solver,
+            reduction,
             penalty,
             work,
             step_size: None,
@@ -521,5 +541,11 @@ impl<'m, M: Material> Simulation<'m, M> {
     /// Sizes of the linear system and its factor.
     pub fn factor_stats(&self) -> super::linear::FactorStats {
         self.solver.stats()
+    }
+
+    /// The axis permutations the linear solve is reduced by (identity first;
+    /// the identity alone: the octant system is solved, `solver::symmetry`).
+    pub fn symmetry_group(&self) -> Vec<symmetry::AxisPermutation> {
+        self.reduction.as_ref().map_or(vec![[0, 1, 2]], |r| r.group.clone())
     }
 }

@@ -42,13 +42,8 @@ pub fn assert_history_matches_fixture(name: &str, history: &str) {
         return;
     }
     let fixture = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("fixture {}: {e}", path.display()));
-    let table = |text: &str| -> (Vec<String>, Vec<Vec<String>>) {
-        let mut lines = text.lines();
-        let header = lines.next().unwrap_or("").split(',').map(String::from).collect();
-        (header, lines.map(|l| l.split(',').map(String::from).collect()).collect())
-    };
-    let (want_cols, want_rows) = table(&fixture);
-    let (got_cols, got_rows) = table(history);
+    let (want_cols, want_rows) = csv_table(&fixture);
+    let (got_cols, got_rows) = csv_table(history);
     assert_eq!(got_rows.len(), want_rows.len(), "{name}: number of steps");
     for (c, col) in want_cols.iter().enumerate() {
         let g = got_cols.iter().position(|x| x == col).unwrap_or_else(|| panic!("{name}: column {col} is gone"));
@@ -56,4 +51,45 @@ pub fn assert_history_matches_fixture(name: &str, history: &str) {
             assert_eq!(h[g], w[c], "{name}: step {} column {col} differs from the fixture", row + 1);
         }
     }
+}
+
+/// Requirement helper: `history` agrees with the fixture `name` in every column
+/// of the fixture to `rel` of that column's largest magnitude (integer columns,
+/// the step number and the Newton iterations, therefore exactly; text columns
+/// exactly), row for row. For a result that is the same solution of the same
+/// discrete equations reached by another, equally converged path (the reduced
+/// symmetric solve), `rel` is the Newton residual tolerance. Returns the largest
+/// relative difference found.
+pub fn assert_history_close_to_fixture(name: &str, history: &str, rel: f64) -> f64 {
+    let fixture = std::fs::read_to_string(fixture_path(name)).unwrap_or_else(|e| panic!("fixture {name}: {e}"));
+    let (want_cols, want_rows) = csv_table(&fixture);
+    let (got_cols, got_rows) = csv_table(history);
+    assert_eq!(got_rows.len(), want_rows.len(), "{name}: number of steps");
+    let mut worst = 0.0_f64;
+    for (c, col) in want_cols.iter().enumerate() {
+        let g = got_cols.iter().position(|x| x == col).unwrap_or_else(|| panic!("{name}: column {col} is gone"));
+        let scale = want_rows.iter().filter_map(|r| r[c].parse::<f64>().ok()).fold(0.0_f64, |m, v| m.max(v.abs()));
+        for (row, (w, h)) in want_rows.iter().zip(&got_rows).enumerate() {
+            match (w[c].parse::<f64>(), h[g].parse::<f64>()) {
+                (Ok(a), Ok(b)) => {
+                    let d = if scale > 0.0 { (a - b).abs() / scale } else { (a - b).abs() };
+                    worst = worst.max(d);
+                    assert!(
+                        d <= rel,
+                        "{name}: step {} column {col}: {b} vs fixture {a} ({d:.2e} of the column's largest)",
+                        row + 1
+                    );
+                }
+                _ => assert_eq!(h[g], w[c], "{name}: step {} column {col} differs from the fixture", row + 1),
+            }
+        }
+    }
+    worst
+}
+
+/// A CSV text as its header and rows of fields.
+fn csv_table(text: &str) -> (Vec<String>, Vec<Vec<String>>) {
+    let mut lines = text.lines();
+    let header = lines.next().unwrap_or("").split(',').map(String::from).collect();
+    (header, lines.map(|l| l.split(',').map(String::from).collect()).collect())
 }

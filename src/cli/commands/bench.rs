@@ -85,6 +85,7 @@ pub fn bench(
             "seconds_per_newton_iteration": wall / c.newton_iterations.max(1) as f64,
             "seconds_per_factorization": t.factorization_s / c.factorizations.max(1) as f64,
             "dofs": r.factor.dofs,
+            "symmetry_group": r.symmetry_group,
             "matrix_nonzeros": r.factor.matrix_nonzeros,
             "factor_nonzeros": r.factor.factor_nonzeros,
             "peak_memory_mib_so_far": peak_memory_mib(),

@@ -80,6 +80,7 @@ pub fn build_config(
         debug_newton: a.debug_newton,
         method: a.factor.method(),
         packing,
+        symmetry: a.symmetry.on(),
     };
     config.validate().map_err(|e| e.to_string())?;
     Ok(config)
