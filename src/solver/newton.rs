@@ -133,7 +133,7 @@ impl<M: Material> Simulation<'_, M> {
         let npe = self.mesh.kind.nodes();
         let work = &mut self.work;
         let mirror = match (&self.reduction, whole) {
-            (Some(r), false) => r.cells.as_ref().map(|cells| (cells, r.group.len() as f64)),
+            (Some(r), false) => r.cells.as_ref().map(|cells| (cells, &r.group[..])),
             _ => None,
         };
         let result = asm.assemble(
@@ -141,7 +141,7 @@ impl<M: Material> Simulation<'_, M> {
             &mut self.state.points,
             self.geometry.n_quad(),
             |c, pts, local| {
-                let weight = mirror.map_or(1.0, |(_, size)| size);
+                let weight = mirror.map_or(1.0, |(_, group)| group.len() as f64);
                 let mut ue = [0.0; 30];
                 asm.gather(c, u, &mut ue[..3 * npe]);
                 cell_kernel(&model, c, &ue[..3 * npe], pts, local, tangent)?;
@@ -154,8 +154,8 @@ impl<M: Material> Simulation<'_, M> {
             if tangent { Some(&mut work.tangent) } else { None },
             &mut work.residual,
         );
-        if let (Some((cells, _)), Ok(())) = (mirror, &result) {
-            mirror_points::<M>(&mut self.state.points, cells, &self.reduction.as_ref().expect("mirrored").group);
+        if let (Some((cells, group)), Ok(())) = (mirror, &result) {
+            mirror_points::<M>(&mut self.state.points, cells, group);
         }
         self.timing.assembly_s += t0.elapsed().as_secs_f64();
         if let Err((c, failure)) = result {

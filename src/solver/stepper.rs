@@ -358,6 +358,10 @@ impl<'m, M: Material> Simulation<'m, M> {
             let extrapolated = match (guided, &self.state.previous_u, !retried && straight) {
                 (Some((_, u)), _, _) => {
                     u0.copy_from_slice(u);
+                    // Another run's state: symmetric only if that run was.
+                    if let Some(reduction) = &self.reduction {
+                        reduction.symmetrize(&mut u0);
+                    }
                     true
                 }
                 (None, Some(prev), true) if !self.history.is_empty() => {

@@ -387,6 +387,18 @@ impl Reduction {
         sums.iter().zip(&self.multiplicity).map(|(s, &m)| s * s / m).sum::<f64>().sqrt()
     }
 
+    /// `P u` in place: the octant vector `u` replaced by its symmetric part (the
+    /// mean over every orbit; zero on fixed DOFs). A start that is not symmetric
+    /// would keep its antisymmetric part through every reduced correction.
+    pub fn symmetrize(&self, u: &mut [f64]) {
+        let mut sums = vec![0.0; self.n_dofs()];
+        self.reduce_vector(u, &mut sums);
+        for (s, &m) in sums.iter_mut().zip(&self.multiplicity) {
+            *s /= m;
+        }
+        self.expand(&sums, u);
+    }
+
     /// `T v`: the octant vector of the reduced `v` (zero on fixed DOFs).
     pub fn expand(&self, v: &[f64], out: &mut [f64]) {
         for (o, &at) in out.iter_mut().zip(&self.dof_of) {
@@ -487,6 +499,12 @@ mod tests {
                 anti[dof(b, p[i])] = -1.0;
             }
             assert!(red.symmetric_norm(&anti) <= 1e-15);
+            let mut projected = anti.clone();
+            red.symmetrize(&mut projected);
+            assert!(projected.iter().all(|v| *v == 0.0), "an antisymmetric start has no symmetric part");
+            let mut same = u.clone();
+            red.symmetrize(&mut same);
+            assert!(same.iter().zip(&u).all(|(a, b)| (a - b).abs() <= 1e-15 * norm), "P u = u for a symmetric u");
             let mut ku = vec![0.0; pattern.n];
             pattern.matvec(&values, &u, &mut ku);
             let mut want = vec![0.0; red.n_dofs()];
