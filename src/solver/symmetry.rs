@@ -37,7 +37,7 @@
 //! coordinates. Otherwise (`octant-zpole.msh`, a user's unsymmetric mesh, 5:4:3)
 //! the octant system is solved as before.
 
-use std::collections::{HashMap, HashSet};
+use std::collections::HashMap;
 
 use crate::mesh::element::MAX_NODES;
 use crate::mesh::Mesh;
@@ -87,35 +87,41 @@ fn key(x: [f64; 3]) -> [u64; 3] {
     x.map(|v| (v + 0.0).to_bits())
 }
 
-/// The image of every node under every permutation of `group`, if the mesh maps
-/// onto itself exactly (nodes by their coordinates, bit for bit, and cells onto
-/// cells); `images[g][n]` is the node at `g` applied to node `n`.
-fn node_images(mesh: &Mesh, group: &[AxisPermutation]) -> Option<Vec<Vec<usize>>> {
+/// Where every node and every cell goes under every permutation of `group`, if
+/// the mesh maps onto itself exactly (nodes by their coordinates, bit for bit,
+/// and cells onto cells): `images.nodes[g][n]` is the node `g` takes node `n`
+/// to, `images.cells[g][c]` the cell it takes cell `c` to.
+struct MeshImages {
+    nodes: Vec<Vec<usize>>,
+    cells: Vec<Vec<usize>>,
+}
+
+fn mesh_images(mesh: &Mesh, group: &[AxisPermutation]) -> Option<MeshImages> {
     let by_position: HashMap<[u64; 3], usize> = mesh.coords.iter().enumerate().map(|(n, &x)| (key(x), n)).collect();
     if by_position.len() != mesh.n_nodes() {
         return None;
     }
     let npe = mesh.kind.nodes();
-    let sorted = |cell: &[usize]| {
-        let mut c = cell.to_vec();
+    let sorted = |cell: &mut dyn Iterator<Item = usize>| {
+        let mut c: Vec<usize> = cell.collect();
         c.sort_unstable();
         c
     };
-    let cells: HashSet<Vec<usize>> = mesh.cells.chunks_exact(npe).map(sorted).collect();
-    let mut images = Vec::with_capacity(group.len());
+    let cell_at: HashMap<Vec<usize>, usize> =
+        mesh.cells.chunks_exact(npe).map(|cell| sorted(&mut cell.iter().copied())).zip(0..).collect();
+    let (mut nodes, mut cells) = (Vec::with_capacity(group.len()), Vec::with_capacity(group.len()));
     for p in group {
         let image: Vec<usize> =
             mesh.coords.iter().map(|&x| by_position.get(&key(permute(p, x))).copied()).collect::<Option<_>>()?;
-        let maps_cells = mesh.cells.chunks_exact(npe).all(|cell| {
-            let mapped: Vec<usize> = cell.iter().map(|&n| image[n]).collect();
-            cells.contains(&sorted(&mapped))
-        });
-        if !maps_cells {
-            return None;
-        }
-        images.push(image);
+        let cell_image: Vec<usize> = mesh
+            .cells
+            .chunks_exact(npe)
+            .map(|cell| cell_at.get(&sorted(&mut cell.iter().map(|&n| image[n]))).copied())
+            .collect::<Option<_>>()?;
+        nodes.push(image);
+        cells.push(cell_image);
     }
-    Some(images)
+    Some(MeshImages { nodes, cells })
 }
 
 /// The cells in mirror orbits: each cell is a representative (the first of its
@@ -141,20 +147,13 @@ pub struct CellMirror {
 }
 
 impl CellMirror {
-    /// The orbits of the cells of `mesh` under `group` (node images `images`),
-    /// with quadrature points at reference coordinates `points` (shape function
-    /// values `shape`), or `None` if a cell maps onto itself under a permutation
-    /// other than the identity or a quadrature point has no image among its image
-    /// cell's points (a rule without the symmetry of the tetrahedron).
-    fn new(mesh: &Mesh, group: &[AxisPermutation], images: &[Vec<usize>], shape: &[[f64; MAX_NODES]]) -> Option<Self> {
-        let npe = mesh.kind.nodes();
+    /// The orbits of the cells of `mesh` under `group` (`images`), with the
+    /// shape function values `shape` at the volume rule's quadrature points, or
+    /// `None` if a cell maps onto itself under a permutation other than the
+    /// identity or a quadrature point has no image among its image cell's points
+    /// (a rule without the symmetry of the tetrahedron).
+    fn new(mesh: &Mesh, group: &[AxisPermutation], images: &MeshImages, shape: &[[f64; MAX_NODES]]) -> Option<Self> {
         let n_quad = shape.len();
-        let sorted = |cell: &[usize]| {
-            let mut c = cell.to_vec();
-            c.sort_unstable();
-            c
-        };
-        let cell_at: HashMap<Vec<usize>, usize> = mesh.cells.chunks_exact(npe).map(sorted).zip(0..).collect();
         let point = |c: usize, q: usize| {
             let mut x = [0.0; 3];
             for (a, &n) in mesh.cell(c).iter().enumerate() {
@@ -173,9 +172,8 @@ impl CellMirror {
                 continue;
             }
             seen[c] = true;
-            for (g, (p, image)) in group.iter().zip(images).enumerate().skip(1) {
-                let mapped: Vec<usize> = mesh.cell(c).iter().map(|&n| image[n]).collect();
-                let target = *cell_at.get(&sorted(&mapped))?;
+            for (g, (p, cell_image)) in group.iter().zip(&images.cells).enumerate().skip(1) {
+                let target = cell_image[c];
                 if target == c || seen[target] {
                     // A cell fixed by a permutation, or an orbit smaller than the
                     // group: the weight |G| of the representative would be wrong.
@@ -246,8 +244,9 @@ impl Reduction {
         if group.len() < 2 {
             return None;
         }
-        let images = node_images(mesh, group)?;
-        let cells = CellMirror::new(mesh, group, &images, shape);
+        let mesh_images = mesh_images(mesh, group)?;
+        let cells = CellMirror::new(mesh, group, &mesh_images, shape);
+        let images = &mesh_images.nodes;
         let n_nodes = mesh.n_nodes();
         let mut dof_of = vec![NONE; 3 * n_nodes];
         let mut orbit_of = vec![usize::MAX; n_nodes];
@@ -261,7 +260,7 @@ impl Reduction {
             // permutation that fixes `n` are one unknown (the skew roller on a
             // mirror plane); a class is fixed if any of its components is.
             let stabiliser: Vec<&AxisPermutation> =
-                group.iter().zip(&images).filter(|(_, im)| im[n] == n).map(|(p, _)| p).collect();
+                group.iter().zip(images).filter(|(_, im)| im[n] == n).map(|(p, _)| p).collect();
             let mut class = [0, 1, 2];
             for _ in 0..3 {
                 for p in &stabiliser {
@@ -283,7 +282,7 @@ impl Reduction {
                 }
             }
             let orbit = orbit_dofs.len();
-            for (p, im) in group.iter().zip(&images) {
+            for (p, im) in group.iter().zip(images) {
                 let m = im[n];
                 orbit_of[m] = orbit;
                 for i in 0..3 {
@@ -309,15 +308,8 @@ impl Reduction {
                 }
             }
         }
-        let mut col_ptr = Vec::with_capacity(n + 1);
-        let mut row_idx = Vec::new();
-        col_ptr.push(0);
-        for mut column in columns {
-            column.sort_unstable();
-            column.dedup();
-            row_idx.extend(column);
-            col_ptr.push(row_idx.len());
-        }
+        // Sorted, deduplicated lists in compressed form: what a node graph is.
+        let NodeGraph { xadj: col_ptr, adj: row_idx } = NodeGraph::from_lists(columns);
         let reduced_pattern = Pattern::from_columns(n, col_ptr, row_idx);
         let mut entry_of = vec![NONE; pattern.nnz()];
         for col in 0..pattern.n {
@@ -478,7 +470,7 @@ mod tests {
             let v: Vec<f64> = (0..red.n_dofs()).map(|_| next()).collect();
             let mut u = vec![0.0; pattern.n];
             red.expand(&v, &mut u);
-            let images = node_images(&mesh, &group).unwrap();
+            let images = mesh_images(&mesh, &group).unwrap().nodes;
             for (p, image) in group.iter().zip(&images) {
                 for n in 0..mesh.n_nodes() {
                     for i in 0..3 {
