@@ -1,7 +1,7 @@
 //! Step convergence: the default case run with uniform load steps of `DELTA`
 //! (dominant strain), through the study strains 0.02, 0.05, 0.10, 0.15 and the
 //! strain of D = 0.95, printing every punch force at each (docs/verification.md,
-//! "step accuracy"). CA material, confined.
+//! "step accuracy"). CA material (`--material=NAME` for another preset), confined.
 //!
 //! `cargo run --release --example step_study -- RATIO MESH DELTA [DELTA_LATE [FROM]]`
 //!
@@ -13,6 +13,8 @@
 //! (default 0.15, one of the study strains), to tell where the step error is
 //! made. `--elastic` raises the yield stress out of reach (path-independent
 //! limit: any difference between step sizes is then not the plastic flow's).
+//! `--step-tol=T` (with `adaptive`) sizes the steps by the plastic step-error
+//! estimate instead (`SolverSettings::step_tol`).
 //! `--residual-tol=T`, `--increment-tol=T` set Newton's tolerances, `--until=E`
 //! stops at dominant strain E, `--double` factorises in double precision (as the
 //! runs of `reference/step-convergence/` did; the default single-precision factor
@@ -41,13 +43,14 @@ fn main() {
         |name: &str| args.iter().find_map(|a| a.strip_prefix(name)).map(|v| v.parse::<f64>().expect("a tolerance"));
     let (residual_tol, increment_tol) = (option("--residual-tol="), option("--increment-tol="));
     let max_step = option("--max-step=");
+    let preset = args.iter().find_map(|a| a.strip_prefix("--material=")).unwrap_or("ca").to_string();
     let args: Vec<&String> = args.iter().filter(|a| !a.starts_with("--")).collect();
     let late: Option<f64> = args.get(3).map(|d| d.parse().expect("a step DELTA_LATE"));
     let late_from: f64 = args.get(4).map_or(0.15, |d| d.parse().expect("a strain FROM"));
     let ratio: LoadRatio = ratio.parse().expect("a ratio a:b:c");
     let adaptive = delta == "adaptive";
     let mesh = triaxfem::run::load_mesh(mesh, 1.0).expect("a valid mesh (a shipped name or a MSH path)");
-    let mut params = MaterialParams::preset("ca").expect("CA preset");
+    let mut params = MaterialParams::preset(&preset).expect("a material preset (ca, ptfe, ca-paper1)");
     if elastic {
         // Yield far above any stress of the run: the hyperelastic limit, whose
         // converged solution does not depend on the load path.
@@ -62,6 +65,7 @@ fn main() {
         residual_tol: residual_tol.unwrap_or(defaults.residual_tol),
         increment_tol: increment_tol.unwrap_or(defaults.increment_tol),
         max_step: max_step.unwrap_or(defaults.max_step),
+        step_tol: option("--step-tol="),
         method: if double { triaxfem::solver::linear::Method::Cholesky } else { defaults.method },
         ..defaults
     };

@@ -38,6 +38,11 @@ pub struct RunConfig {
     /// force within 0.5 % of the step-converged curve on `coarse`.
     #[serde(default = "default_max_step")]
     pub max_step: f64,
+    /// Error-controlled steps: the tolerance of the estimated plastic step error
+    /// (`SolverSettings::step_tol`; docs/verification.md, "Error-controlled
+    /// steps"), `None`: steps grow after easy Newton solves.
+    #[serde(default)]
+    pub step_tol: Option<f64>,
     pub out: PathBuf,
     pub unconfined: bool,
     pub threads: usize,
@@ -105,6 +110,7 @@ impl RunConfig {
             max_force: None,
             steps: 40,
             max_step: default_max_step(),
+            step_tol: None,
             out,
             unconfined: false,
             threads: 1,
@@ -179,6 +185,15 @@ impl RunConfig {
                 value: self.max_step.to_string(),
                 why: "must be in (0, 0.1] (dominant strain)",
             });
+        }
+        if let Some(tol) = self.step_tol {
+            if !(tol > 0.0 && tol <= 1.0) {
+                return Err(InputError::Option {
+                    name: "step-tol",
+                    value: tol.to_string(),
+                    why: "must be in (0, 1] (relative error of a step's plastic increment)",
+                });
+            }
         }
         if let Some(path) = &self.path {
             path.validate()?;
@@ -327,6 +342,7 @@ pub fn execute_from(
         threads: config.threads,
         krylov_max_iterations: config.krylov_iterations,
         max_step: config.max_step,
+        step_tol: config.step_tol,
         debug_newton: config.debug_newton,
         method: config.method,
         symmetry: config.symmetry,
@@ -453,6 +469,7 @@ pub fn inputs_json(config: &RunConfig) -> serde_json::Value {
         "max_force_N": config.max_force,
         "steps": config.steps,
         "max_step": config.max_step,
+        "step_tol": config.step_tol,
         "factor": config.method,
         "threads": config.threads,
         "element": config.element,

@@ -59,6 +59,8 @@ pub struct StudyDefinition {
     pub max_force: Option<f64>,
     pub steps: Option<usize>,
     pub max_step: Option<f64>,
+    /// Error-controlled steps per case (`RunConfig::step_tol`).
+    pub step_tol: Option<f64>,
     #[serde(default)]
     pub unconfined: bool,
     pub vtk: Option<String>,
@@ -123,6 +125,7 @@ impl StudyDefinition {
             max_force: self.max_force.or(file.max_force),
             steps: self.steps.or(file.steps),
             max_step: self.max_step.or(file.max_step),
+            step_tol: self.step_tol.or(file.step_tol),
             unconfined: self.unconfined || file.unconfined,
             vtk: self.vtk.or(file.vtk),
         }
@@ -276,6 +279,7 @@ impl Study {
                             max_force: def.max_force,
                             steps: def.steps.unwrap_or(40),
                             max_step: def.max_step.unwrap_or(SolverSettings::default().max_step),
+                            step_tol: def.step_tol,
                             unconfined: def.unconfined,
                             vtk,
                             packing,

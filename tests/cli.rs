@@ -95,6 +95,15 @@ fn bad_numeric_options_are_rejected() {
             false,
         );
     }
+    for bad in ["0", "-0.001", "2", "NaN"] {
+        rejects(
+            &["--ratio", "5:5:2", "--step-tol", bad],
+            &format!(
+                "invalid option --step-tol {bad}: must be in (0, 1] (relative error of a step's plastic increment)"
+            ),
+            false,
+        );
+    }
     for bad in ["every=0", "every=x", "sometimes", ""] {
         rejects(
             &["--ratio", "5:5:2", "--vtk", bad],

@@ -33,9 +33,14 @@ fn reference(ratio: &str) -> Vec<(f64, [f64; 3])> {
 /// 1/40 of the way to D = 0.95, as a run), landing on the reference strains up
 /// to `until`; the largest relative force error over those strains and punches.
 fn largest_error(ratio: &str, max_step: f64, until: f64) -> f64 {
+    largest_error_with(ratio, SolverSettings { max_step, ..Default::default() }, until)
+}
+
+/// [`largest_error`] with the solver settings `settings`.
+fn largest_error_with(ratio: &str, settings: SolverSettings, until: f64) -> f64 {
     let mesh = Mesh::shipped("coarse", 1.0).unwrap().unwrap();
     let material = MaterialParams::preset("ca").unwrap().model();
-    let settings = SolverSettings { max_step, threads: 2, ..Default::default() };
+    let settings = SolverSettings { threads: 2, ..settings };
     let mut sim = Simulation::new(&mesh, material, ratio.parse().unwrap(), false, settings).unwrap();
     let to_density = StopCriteria { relative_density: Some(0.95), ..StopCriteria::end_of_path(100_000) };
     let (end, _) = sim.target_strain(&to_density);
@@ -87,4 +92,51 @@ fn steps_of_half_a_thousandth_keep_forces_within_half_a_percent_of_the_converged
 fn the_default_stepping_keeps_the_step_error_the_study_measured() {
     let worst = largest_error("5:5:5", SolverSettings::default().max_step, 1.0);
     assert!(worst <= 0.0384 + 0.0015, "largest force error {:.3} %", 100.0 * worst);
+}
+
+/// Requirement (issue 16, steps chosen by error): with `--step-tol 0.008`, the
+/// tolerance the study recommends for 0.5 %, the steps are sized by the plastic
+/// step-error estimate and every punch force stays close to the step-converged
+/// curve at all five strains to D = 0.95. The study (docs/verification.md,
+/// "Error-controlled steps") measured at most 0.28 % on 5:5:5 (0.39 % on 5:5:2
+/// and 5:1:1, which take four times as long); the bound is that plus the
+/// reference's own 0.15 %, so an estimate half as large (steps about twice as
+/// long, errors about 0.5 %) fails.
+#[test]
+fn error_controlled_steps_keep_every_force_within_the_error_the_study_measured() {
+    let settings = SolverSettings { step_tol: Some(0.008), ..Default::default() };
+    let worst = largest_error_with("5:5:5", settings, 1.0);
+    assert!(worst <= 0.0028 + 0.0015, "largest force error {:.3} %", 100.0 * worst);
+}
+
+/// Requirement: a run with error-controlled steps resumes from its checkpoint
+/// (through the file format, which carries the flow directions the next step's
+/// estimate starts from) to the same history, bit for bit, as a run that never
+/// stopped (5:5:2, coarse, `--step-tol 0.008`, to ε = 0.01).
+#[test]
+fn an_error_controlled_run_resumes_bit_identically_from_its_checkpoint() {
+    use triaxfem::material::J2Hencky;
+    use triaxfem::output::checkpoint;
+    let mesh = Mesh::shipped("coarse", 1.0).unwrap().unwrap();
+    let settings = SolverSettings { step_tol: Some(0.008), threads: 2, ..Default::default() };
+    let fresh = || {
+        let material = MaterialParams::preset("ca").unwrap().model();
+        Simulation::new(&mesh, material, "5:5:2".parse().unwrap(), false, settings.clone()).unwrap()
+    };
+    let stop = StopCriteria::at_strain(0.01, 1000);
+    let mut whole = fresh();
+    assert!(matches!(whole.run(&stop, 0.004, |_, _| true), Outcome::Completed { .. }));
+    let mut first = fresh();
+    assert!(matches!(first.run(&stop, 0.004, |_, rec| rec.step < 12), Outcome::Incomplete { .. }));
+    let file = std::env::temp_dir().join(format!("triaxfem-step-tol-{}.bin", std::process::id()));
+    std::fs::write(&file, checkpoint::encode::<J2Hencky>(&serde_json::json!({}), &first.checkpoint())).unwrap();
+    let (_, state) = checkpoint::read::<J2Hencky>(&file).unwrap();
+    let _ = std::fs::remove_file(&file);
+    let mut resumed = fresh();
+    resumed.restore(state).unwrap();
+    assert!(matches!(resumed.run(&stop, 0.004, |_, _| true), Outcome::Completed { .. }));
+    let errors = |s: &Simulation| s.history.iter().map(|r| r.plastic_step_error).collect::<Vec<_>>();
+    assert!(errors(&whole).iter().all(|&e| e > 0.0), "every step of the run flows plastically");
+    assert_eq!(resumed.history, whole.history);
+    assert_eq!(errors(&resumed), errors(&whole));
 }

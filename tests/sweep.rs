@@ -74,7 +74,7 @@ fn invalid_study_definitions_fail_before_any_case_starts() {
         (vec!["--max-strain", "2"], "study case 5-5-2-ca-coarse: invalid option --max-strain 2: must be in (0, 1)".into()),
         (vec!["--packing", "hcp"], "invalid study entry 'packing hcp': unknown packing 'hcp' (choose sc, bcc or fcc)".into()),
         (vec!["--shard", "4/3"], "invalid option --shard '4/3': expected i/n with 1 ≤ i ≤ n".into()),
-        (vec!["--study", &bad_file], format!("study file {bad_file}: unknown field `steeps`, expected one of `ratios`, `materials`, `meshes`, `packings`, `set`, `until_density`, `max_strain`, `max_force`, `steps`, `max_step`, `unconfined`, `vtk`")),
+        (vec!["--study", &bad_file], format!("study file {bad_file}: unknown field `steeps`, expected one of `ratios`, `materials`, `meshes`, `packings`, `set`, `until_density`, `max_strain`, `max_force`, `steps`, `max_step`, `step_tol`, `unconfined`, `vtk`")),
     ];
     for (extra, expected) in cases {
         let out = dir.join("out");

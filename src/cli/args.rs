@@ -50,6 +50,14 @@ pub struct RunArgs {
     /// step-converged curve on `coarse`, 0.0005 within 0.5 % (docs/verification.md).
     #[arg(long, allow_negative_numbers = true, default_value_t = triaxfem::solver::stepper::SolverSettings::default().max_step)]
     pub max_step: f64,
+    /// Error-controlled steps: size each step so that the estimated error of the
+    /// plastic flow's backward-Euler update, relative to the step's plastic
+    /// increment, is this value (still at most --max-step). 0.008 kept every punch
+    /// force within 0.39 % of the step-converged curve (coarse 5:5:5, 5:5:2, 5:1:1,
+    /// PTFE 5:5:2; medium 5:5:2), at six to eight times the default's steps
+    /// (docs/verification.md, "Error-controlled steps")
+    #[arg(long, allow_negative_numbers = true)]
+    pub step_tol: Option<f64>,
     /// Output directory (default results/<ratio>-<material>-<mesh>/).
     #[arg(long)]
     pub out: Option<std::path::PathBuf>,
@@ -202,6 +210,9 @@ pub struct SweepArgs {
     /// The largest load step per case (dominant strain, default 0.01; see `run`).
     #[arg(long)]
     pub max_step: Option<f64>,
+    /// Error-controlled steps per case (see `run`).
+    #[arg(long, allow_negative_numbers = true)]
+    pub step_tol: Option<f64>,
     /// Remove the punches whose ratio entry is zero.
     #[arg(long)]
     pub unconfined: bool,

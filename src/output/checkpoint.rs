@@ -1,7 +1,7 @@
 //! `checkpoint.bin`: the state of a run after a converged step, so `--resume DIR`
 //! continues it with bit-identical results.
 //!
-//! Layout (little-endian): the magic line `TRIAXFEM-CHECKPOINT-1\n`; a `u64` length
+//! Layout (little-endian): the magic line `TRIAXFEM-CHECKPOINT-4\n`; a `u64` length
 //! and that many bytes of JSON header (the run's inputs and the mesh hash); then
 //! the state as `u64` counts followed by raw `f64` values, in the order of
 //! [`encode`]. Raw bits, not decimal text, so the restored state is exact.
@@ -14,11 +14,14 @@ use crate::solver::measures::{StepRecord, CORE_COLUMNS};
 use crate::solver::settings::Counters;
 use crate::solver::state::{Checkpoint, Leg};
 
-/// Version 3: multipliers for every plane slot (`contact::MAX_PLANES` per
-/// contact point), records with the packing columns. Version 2 (records carry
-/// the branch column, the counters the lift-off bisections, and the state its
-/// leg) is read too: three multipliers a point, the core columns a record.
-const MAGIC: &[u8] = b"TRIAXFEM-CHECKPOINT-3\n";
+/// Version 4: the points' flow directions at the end (for the step-error
+/// estimate), records with the plastic step error. Version 3 (multipliers for every plane slot, `contact::MAX_PLANES`
+/// per contact point, records with the packing columns) is read too, without
+/// them, and so is version 2 (records carry the branch column, the counters the
+/// lift-off bisections, and the state its leg): three multipliers a point, the
+/// core columns a record.
+const MAGIC: &[u8] = b"TRIAXFEM-CHECKPOINT-4\n";
+const MAGIC_V3: &[u8] = b"TRIAXFEM-CHECKPOINT-3\n";
 const MAGIC_V2: &[u8] = b"TRIAXFEM-CHECKPOINT-2\n";
 /// The magic of the format before version 2, recognised to say so.
 const MAGIC_V1: &[u8] = b"TRIAXFEM-CHECKPOINT-1\n";
@@ -126,6 +129,8 @@ pub fn encode<M: Material>(header: &serde_json::Value, c: &Checkpoint<M::State>)
         Leg::Loading => 0,
         Leg::Unloading => 1,
     });
+    let directions: Vec<f64> = c.flow_directions.iter().flatten().cloned().collect();
+    w.f64s(&directions);
     w.0
 }
 
@@ -142,6 +147,9 @@ fn decode<M: Material>(bytes: &[u8]) -> Result<(serde_json::Value, Checkpoint<M:
     // (stride of the multipliers, values of a record)
     let (stride, record_len) = if bytes.starts_with(MAGIC) {
         (MAX_PLANES, RECORD_LEN)
+    } else if bytes.starts_with(MAGIC_V3) {
+        // Without the plastic step error, the last column.
+        (MAX_PLANES, RECORD_LEN - 1)
     } else if bytes.starts_with(MAGIC_V2) {
         (3, CORE_COLUMNS)
     } else {
@@ -189,6 +197,10 @@ fn decode<M: Material>(bytes: &[u8]) -> Result<(serde_json::Value, Checkpoint<M:
         1 => Leg::Unloading,
         other => return Err(format!("bad leg {other}")),
     };
+    let directions = if bytes.starts_with(MAGIC) { r.f64s()? } else { Vec::new() };
+    if !directions.len().is_multiple_of(6) {
+        return Err("inconsistent array lengths".into());
+    }
     if r.at != bytes.len() {
         return Err("trailing bytes".into());
     }
@@ -203,6 +215,7 @@ fn decode<M: Material>(bytes: &[u8]) -> Result<(serde_json::Value, Checkpoint<M:
                 .chunks(stride)
                 .map(|m| std::array::from_fn(|i| m.get(i).copied().unwrap_or(0.0)))
                 .collect(),
+            flow_directions: directions.chunks(6).map(|d| std::array::from_fn(|i| d[i])).collect(),
             history: history.chunks(record_len).map(StepRecord::from_values).collect(),
             counters,
             step_size,
@@ -222,6 +235,7 @@ mod tests {
             step: 3,
             newton_iterations: 7,
             max_eqps: 0.125,
+            plastic_step_error: 0.0125,
             branch: crate::solver::measures::Branch::Unloading,
             ..Default::default()
         };
@@ -232,6 +246,7 @@ mod tests {
             path_parameter: 0.0123,
             committed: vec![J2State { cp_inv: nalgebra::Matrix3::new(1., 2., 3., 4., 5., 6., 7., 8., 9.), eqps: 0.5 }],
             multipliers: vec![[1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0]],
+            flow_directions: vec![[0.5, -0.25, -0.25, 1.0 / 3.0, 0.0, -1e-300]],
             history: vec![rec, rec],
             counters: Counters { load_steps: 2, cutbacks: 1, liftoff_bisections: 3, ..Default::default() },
             step_size: 0.004,
@@ -249,14 +264,10 @@ mod tests {
         assert_eq!(c, sample());
     }
 
-    /// Requirement: a checkpoint of format 2 (three multipliers a point, the core
-    /// columns a record: written before the packings) still resumes, its other
-    /// slots and columns zero.
-    #[test]
-    fn format_2_checkpoints_are_still_read() {
-        let mut c = sample();
-        c.multipliers = vec![[1.0, 2.0, 3.0, 0.0, 0.0, 0.0, 0.0]];
-        let mut w = Writer(MAGIC_V2.to_vec());
+    /// `c` in an older format: `magic`, `slots` multipliers a point, the first
+    /// `columns` values of a record, no flow directions (the unloading leg).
+    fn older_format(magic: &[u8], c: &Checkpoint, slots: usize, columns: usize) -> Vec<u8> {
+        let mut w = Writer(magic.to_vec());
         let header = serde_json::to_vec(&serde_json::json!({})).unwrap();
         w.u64(header.len() as u64);
         w.0.extend_from_slice(&header);
@@ -267,14 +278,44 @@ mod tests {
         let mut points = Vec::new();
         c.committed.iter().for_each(|p| J2Hencky::state_values(p, &mut points));
         w.f64s(&points);
-        w.f64s(&c.multipliers.iter().flat_map(|m| m[..3].to_vec()).collect::<Vec<_>>());
-        w.f64s(&c.history.iter().flat_map(|r| r.to_values()[..CORE_COLUMNS].to_vec()).collect::<Vec<_>>());
+        w.f64s(&c.multipliers.iter().flat_map(|m| m[..slots].to_vec()).collect::<Vec<_>>());
+        w.f64s(&c.history.iter().flat_map(|r| r.to_values()[..columns].to_vec()).collect::<Vec<_>>());
         counter_values(&c.counters).iter().for_each(|&v| w.u64(v));
         w.f64(c.step_size);
         w.f64(c.last_increment);
         w.u64(1);
-        let (_, back) = decode::<J2Hencky>(&w.0).unwrap();
+        w.0
+    }
+
+    /// `sample()` as an older format without flow directions and the plastic step
+    /// error reads it back.
+    fn without_step_errors() -> Checkpoint {
+        let mut c = sample();
+        c.flow_directions = Vec::new();
+        for r in &mut c.history {
+            r.plastic_step_error = 0.0;
+        }
+        c
+    }
+
+    /// Requirement: a checkpoint of format 2 (three multipliers a point, the core
+    /// columns a record: written before the packings) still resumes, its other
+    /// slots and columns zero.
+    #[test]
+    fn format_2_checkpoints_are_still_read() {
+        let c = Checkpoint { multipliers: vec![[1.0, 2.0, 3.0, 0.0, 0.0, 0.0, 0.0]], ..without_step_errors() };
+        let (_, back) = decode::<J2Hencky>(&older_format(MAGIC_V2, &c, 3, CORE_COLUMNS)).unwrap();
         assert_eq!(back, c);
+    }
+
+    /// Requirement: a checkpoint of format 3 (no flow directions, records without
+    /// the plastic step error: written before the error-controlled steps) still
+    /// resumes, without them.
+    #[test]
+    fn format_3_checkpoints_are_still_read() {
+        let bytes = older_format(MAGIC_V3, &sample(), MAX_PLANES, RECORD_LEN - 1);
+        let (_, back) = decode::<J2Hencky>(&bytes).unwrap();
+        assert_eq!(back, without_step_errors());
     }
 
     #[test]

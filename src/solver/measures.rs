@@ -69,6 +69,9 @@ pub struct StepRecord {
     pub contact_force: PlaneValues,
     /// Current area of one contact of each plane slot (mm², whole contact).
     pub contact_area: PlaneValues,
+    /// The step's estimated plastic step error, relative to its plastic increment
+    /// (`solver::stepper::plastic_step_error`; what `--step-tol` bounds).
+    pub plastic_step_error: f64,
 }
 
 /// How a column's values are written in `history.csv`.
@@ -227,10 +230,21 @@ const BASE_COLUMNS: [Column; CORE_COLUMNS + 1] = [
     },
 ];
 
+/// The column after the plane slots' (added with checkpoint format 4, so that
+/// the records of format 3 are a prefix of today's).
+const STEP_ERROR_COLUMN: Column = Column {
+    name: "plastic_step_error",
+    kind: ColumnKind::Real,
+    get: |r| r.plastic_step_error,
+    set: |r, v| r.plastic_step_error = v,
+    optional: true,
+    slot: None,
+};
+
 /// The columns of `history.csv`, in order: the core ones, the coordination
-/// number, then three per plane slot ([`Column::slot`]).
-pub const COLUMNS: [Column; CORE_COLUMNS + 1 + 3 * MAX_PLANES] = {
-    let mut all = [BASE_COLUMNS[0]; CORE_COLUMNS + 1 + 3 * MAX_PLANES];
+/// number, three per plane slot ([`Column::slot`]), then the plastic step error.
+pub const COLUMNS: [Column; CORE_COLUMNS + 2 + 3 * MAX_PLANES] = {
+    let mut all = [BASE_COLUMNS[0]; CORE_COLUMNS + 2 + 3 * MAX_PLANES];
     let mut i = 0;
     while i < BASE_COLUMNS.len() {
         all[i] = BASE_COLUMNS[i];
@@ -241,6 +255,7 @@ pub const COLUMNS: [Column; CORE_COLUMNS + 1 + 3 * MAX_PLANES] = {
         all[BASE_COLUMNS.len() + k] = SLOT_COLUMNS[k / 3][k % 3];
         k += 1;
     }
+    all[BASE_COLUMNS.len() + 3 * MAX_PLANES] = STEP_ERROR_COLUMN;
     all
 };
 
@@ -379,6 +394,7 @@ impl<M: Material> Simulation<'_, M> {
             coordination,
             contact_force,
             contact_area,
+            plastic_step_error: 0.0,
         }
     }
 

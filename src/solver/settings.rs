@@ -24,6 +24,12 @@ pub struct SolverSettings {
     pub min_step: f64,
     /// Largest load increment (dominant strain).
     pub max_step: f64,
+    /// Error-controlled steps (`--step-tol`): the next step is sized so that the
+    /// estimated backward-Euler error of the plastic flow, relative to the step's
+    /// plastic increment ([`crate::solver::stepper::plastic_step_error`]), is
+    /// this value; `None`: steps grow after an easy Newton solve (≤ 4
+    /// iterations), as before.
+    pub step_tol: Option<f64>,
     /// Threads of the assembly pool, for the run record (the caller sizes the rayon
     /// pool; the factorisation is always sequential, see `Simulation::new`).
     pub threads: usize,
@@ -72,6 +78,7 @@ impl Default for SolverSettings {
             max_uzawa: 10,
             min_step: 1e-6,
             max_step: 0.01,
+            step_tol: None,
             threads: 1,
             // A single-precision factor as CG's preconditioner: the same steps and
             // Newton iterations, forces within 3e-11, factorisations 0.46 → 0.28 s

@@ -24,6 +24,11 @@ pub struct RunState<S = J2State> {
     pub points: Vec<MaterialPoint<S>>,
     /// Augmented-Lagrangian multipliers, one per contact point and plane slot (MPa).
     pub multipliers: Vec<PlaneValues>,
+    /// Every point's deviatoric stress direction at the converged state,
+    /// `dev σ / |dev σ|` as `xx, yy, zz, xy, yz, xz` (zero where the deviator
+    /// is): the start of the next step's flow direction in the step-error
+    /// estimate (`solver::stepper::plastic_step_error`).
+    pub flow_directions: Vec<[f64; 6]>,
 }
 
 impl<S: Copy + Default> RunState<S> {
@@ -34,6 +39,7 @@ impl<S: Copy + Default> RunState<S> {
             path_parameter: 0.0,
             points: vec![MaterialPoint::default(); n_points],
             multipliers: vec![[0.0; MAX_PLANES]; n_contact_points],
+            flow_directions: vec![[0.0; 6]; n_points],
         }
     }
 
@@ -79,6 +85,9 @@ pub struct Checkpoint<S = J2State> {
     /// Committed state of every material point.
     pub committed: Vec<S>,
     pub multipliers: Vec<PlaneValues>,
+    /// [`RunState::flow_directions`] (empty from a checkpoint of format 3 or
+    /// older: the estimate then starts from zero directions).
+    pub flow_directions: Vec<[f64; 6]>,
     pub history: Vec<StepRecord>,
     pub counters: Counters,
     pub step_size: f64,

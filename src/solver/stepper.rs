@@ -91,6 +91,61 @@ pub struct Simulation<'m, M: Material = J2Hencky> {
     guide: Vec<(f64, Vec<f64>)>,
 }
 
+/// The estimated local error of backward Euler's plastic flow over a step,
+/// relative to the step's plastic increment:
+///
+/// `η = Σ_q w_q Δε̄p_q ½ |N_q,n+1 − N_q,n| / Σ_q w_q Δε̄p_q`,
+///
+/// `N = dev σ / |dev σ|` the flow direction at the start (`n`) and end (`n+1`)
+/// of the step, `w_q` the reference volume of point `q`, `Δε̄p_q` its plastic
+/// increment; `error` and `plastic` are the two sums. A point without a stress
+/// deviator at the start (the first step) counts `½ |N_n+1|` = ½: not zero,
+/// because under a growing contact patch the path from the natural state is
+/// not radial (counting it as radial, the first step of 1/40 of the way was
+/// accepted and grown, and 5:1:1 on `coarse` was 4 % low at ε = 0.02). Backward Euler integrates
+/// the flow with the end direction, `Δεp ∝ Δε̄p N_n+1`; the trapezoidal rule,
+/// which is second order, with `½ (N_n + N_n+1)`. Their difference,
+/// `Δε̄p ½ (N_n+1 − N_n)`, estimates the first-order method's local error, so
+/// `η` grows in proportion to the step (measured: ×1.9 for twice the step on
+/// `coarse`). Zero for a step without plastic flow.
+pub fn plastic_step_error(error: f64, plastic: f64) -> f64 {
+    if plastic > 0.0 {
+        error / plastic
+    } else {
+        0.0
+    }
+}
+
+/// The step after one of `inc` (of the nominal `step`) whose plastic error was
+/// `error`, for the tolerance `tol`: since the error is proportional to the
+/// step, `0.9 inc tol / error`, within half and 1.5 times the nominal step
+/// (1.5 times it without plastic flow).
+fn next_step(step: f64, inc: f64, error: f64, tol: f64) -> f64 {
+    if error > 0.0 {
+        (0.9 * inc * tol / error).clamp(0.5 * step, 1.5 * step)
+    } else {
+        1.5 * step
+    }
+}
+
+/// `dev s / |dev s|` of a symmetric tensor as `xx, yy, zz, xy, yz, xz` (zero for
+/// a spherical one).
+fn deviatoric_direction(s: &nalgebra::Matrix3<f64>) -> [f64; 6] {
+    let mean = s.trace() / 3.0;
+    let d = [s[(0, 0)] - mean, s[(1, 1)] - mean, s[(2, 2)] - mean, s[(0, 1)], s[(1, 2)], s[(0, 2)]];
+    let n = sym_norm(d);
+    if n > 0.0 {
+        d.map(|v| v / n)
+    } else {
+        [0.0; 6]
+    }
+}
+
+/// The Frobenius norm of a symmetric tensor given as `xx, yy, zz, xy, yz, xz`.
+fn sym_norm(d: [f64; 6]) -> f64 {
+    (d[0] * d[0] + d[1] * d[1] + d[2] * d[2] + 2.0 * (d[3] * d[3] + d[4] * d[4] + d[5] * d[5])).sqrt()
+}
+
 /// Why a simulation could not be set up.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SetupError {
@@ -387,14 +442,23 @@ impl<'m, M: Material> Simulation<'m, M> {
                     }
                     let from = self.punch_displacements(s);
                     let branch = Branch::of_step(from, self.punch_displacements(new_s));
+                    let step_error = self.update_flow_directions();
                     self.state.commit(report.u, new_s);
                     self.counters.load_steps += 1;
                     self.counters.newton_iterations += report.iterations;
-                    let rec = self.record(self.history.len() + 1, &report.contact, report.iterations, branch);
+                    let rec = StepRecord {
+                        plastic_step_error: step_error,
+                        ..self.record(self.history.len() + 1, &report.contact, report.iterations, branch)
+                    };
                     self.history.push(rec);
                     last_increment = signed_inc;
-                    if report.iterations <= 4 {
-                        step = (step * 1.5).min(self.settings.max_step);
+                    match self.settings.step_tol {
+                        Some(tol) => step = next_step(step, inc, step_error, tol).min(self.settings.max_step),
+                        None if report.iterations <= 4 => step = (step * 1.5).min(self.settings.max_step),
+                        None => {}
+                    }
+                    if self.settings.debug_newton {
+                        eprintln!("step {} of {inc:.3e}: plastic step error {step_error:.3e}", self.history.len());
                     }
                     // What a checkpoint written by `on_step` must carry on with.
                     self.step_size = Some(step);
@@ -437,6 +501,23 @@ impl<'m, M: Material> Simulation<'m, M> {
                 }
             }
         }
+    }
+
+    /// The step's [`plastic_step_error`] from the converged trial outputs and the
+    /// directions of the last converged state, which it then replaces by the
+    /// trial's (called once a step is accepted, before it is committed).
+    fn update_flow_directions(&mut self) -> f64 {
+        let nq = self.geometry.n_quad();
+        let (mut error, mut plastic) = (0.0, 0.0);
+        for (i, (p, dir)) in self.state.points.iter().zip(&mut self.state.flow_directions).enumerate() {
+            let new = deviatoric_direction(&p.output.cauchy);
+            let increment = M::equivalent_plastic_strain(&p.trial) - M::equivalent_plastic_strain(&p.committed);
+            let w = self.geometry.dv(i / nq, i % nq) * increment;
+            error += w * 0.5 * sym_norm(std::array::from_fn(|k| new[k] - dir[k]));
+            plastic += w;
+            *dir = new;
+        }
+        plastic_step_error(error, plastic)
     }
 
     /// Whether the step from `s` to `new_s` leaves the direction of the last
@@ -510,6 +591,7 @@ impl<'m, M: Material> Simulation<'m, M> {
             path_parameter: self.state.path_parameter,
             committed: self.state.points.iter().map(|p| p.committed).collect(),
             multipliers: self.state.multipliers.clone(),
+            flow_directions: self.state.flow_directions.clone(),
             history: self.history.clone(),
             counters: self.counters,
             step_size: self.step_size.unwrap_or(0.0),
@@ -534,6 +616,11 @@ impl<'m, M: Material> Simulation<'m, M> {
         state.previous_u = c.previous_u;
         state.path_parameter = c.path_parameter;
         state.multipliers = c.multipliers;
+        state.flow_directions = match c.flow_directions.len() {
+            0 => vec![[0.0; 6]; state.points.len()],
+            n if n == state.points.len() => c.flow_directions,
+            n => return Err(format!("{n} flow directions for {} points", state.points.len())),
+        };
         self.history = c.history;
         self.counters = c.counters;
         self.step_size = (c.step_size > 0.0).then_some(c.step_size);

@@ -29,6 +29,7 @@ pub fn study(a: &SweepArgs) -> Result<triaxfem::sweep::Study, String> {
         max_force: a.max_force,
         steps: a.steps,
         max_step: a.max_step,
+        step_tol: a.step_tol,
         unconfined: a.unconfined,
         vtk: a.vtk.clone(),
     };
