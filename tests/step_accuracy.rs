@@ -100,8 +100,8 @@ fn the_default_stepping_keeps_the_step_error_the_study_measured() {
 /// curve at all five strains to D = 0.95. The study (docs/verification.md,
 /// "Error-controlled steps") measured at most 0.28 % on 5:5:5 (0.39 % on 5:5:2
 /// and 5:1:1, which take four times as long); the bound is that plus the
-/// reference's own 0.15 %, so an estimate half as large (steps about twice as
-/// long, errors about 0.5 %) fails.
+/// reference's own 0.15 %, so an estimate half as large fails (`--step-tol
+/// 0.016`, which it amounts to, measured 0.56 %).
 #[test]
 fn error_controlled_steps_keep_every_force_within_the_error_the_study_measured() {
     let settings = SolverSettings { step_tol: Some(0.008), ..Default::default() };

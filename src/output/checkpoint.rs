@@ -15,11 +15,11 @@ use crate::solver::settings::Counters;
 use crate::solver::state::{Checkpoint, Leg};
 
 /// Version 4: the points' flow directions at the end (for the step-error
-/// estimate), records with the plastic step error. Version 3 (multipliers for every plane slot, `contact::MAX_PLANES`
-/// per contact point, records with the packing columns) is read too, without
-/// them, and so is version 2 (records carry the branch column, the counters the
-/// lift-off bisections, and the state its leg): three multipliers a point, the
-/// core columns a record.
+/// estimate), records with the plastic step error. Version 3 (multipliers for
+/// every plane slot, `contact::MAX_PLANES` per contact point, records with the
+/// packing columns) is read too, without them, and so is version 2 (records
+/// carry the branch column, the counters the lift-off bisections, and the state
+/// its leg): three multipliers a point, the core columns a record.
 const MAGIC: &[u8] = b"TRIAXFEM-CHECKPOINT-4\n";
 const MAGIC_V3: &[u8] = b"TRIAXFEM-CHECKPOINT-3\n";
 const MAGIC_V2: &[u8] = b"TRIAXFEM-CHECKPOINT-2\n";
@@ -265,7 +265,8 @@ mod tests {
     }
 
     /// `c` in an older format: `magic`, `slots` multipliers a point, the first
-    /// `columns` values of a record, no flow directions (the unloading leg).
+    /// `columns` values of a record, no flow directions; the leg is written as
+    /// unloading, `sample()`'s.
     fn older_format(magic: &[u8], c: &Checkpoint, slots: usize, columns: usize) -> Vec<u8> {
         let mut w = Writer(magic.to_vec());
         let header = serde_json::to_vec(&serde_json::json!({})).unwrap();
@@ -287,8 +288,8 @@ mod tests {
         w.0
     }
 
-    /// `sample()` as an older format without flow directions and the plastic step
-    /// error reads it back.
+    /// `sample()` as it is read back from an older format: without flow
+    /// directions and plastic step errors.
     fn without_step_errors() -> Checkpoint {
         let mut c = sample();
         c.flow_directions = Vec::new();

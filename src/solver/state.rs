@@ -25,9 +25,9 @@ pub struct RunState<S = J2State> {
     /// Augmented-Lagrangian multipliers, one per contact point and plane slot (MPa).
     pub multipliers: Vec<PlaneValues>,
     /// Every point's deviatoric stress direction at the converged state,
-    /// `dev σ / |dev σ|` as `xx, yy, zz, xy, yz, xz` (zero where the deviator
-    /// is): the start of the next step's flow direction in the step-error
-    /// estimate (`solver::stepper::plastic_step_error`).
+    /// `dev σ / |dev σ|` as `xx, yy, zz, xy, yz, xz` (zero where there is no
+    /// deviator): the next step's start direction in the step-error estimate
+    /// (`solver::stepper::plastic_step_error`).
     pub flow_directions: Vec<[f64; 6]>,
 }
 

@@ -98,16 +98,18 @@ pub struct Simulation<'m, M: Material = J2Hencky> {
 ///
 /// `N = dev σ / |dev σ|` the flow direction at the start (`n`) and end (`n+1`)
 /// of the step, `w_q` the reference volume of point `q`, `Δε̄p_q` its plastic
-/// increment; `error` and `plastic` are the two sums. A point without a stress
-/// deviator at the start (the first step) counts `½ |N_n+1|` = ½: not zero,
-/// because under a growing contact patch the path from the natural state is
-/// not radial (counting it as radial, the first step of 1/40 of the way was
-/// accepted and grown, and 5:1:1 on `coarse` was 4 % low at ε = 0.02). Backward Euler integrates
+/// increment; `error` and `plastic` are the two sums. Backward Euler integrates
 /// the flow with the end direction, `Δεp ∝ Δε̄p N_n+1`; the trapezoidal rule,
 /// which is second order, with `½ (N_n + N_n+1)`. Their difference,
 /// `Δε̄p ½ (N_n+1 − N_n)`, estimates the first-order method's local error, so
 /// `η` grows in proportion to the step (measured: ×1.9 for twice the step on
 /// `coarse`). Zero for a step without plastic flow.
+///
+/// A point without a stress deviator at the start (the first step) counts
+/// `½ |N_n+1|` = ½, not zero: under a growing contact patch the path from the
+/// natural state is not radial. (Counted as radial, the first step of 1/40 of
+/// the way was accepted and grown, and 5:1:1 on `coarse` was 4 % low at
+/// ε = 0.02.)
 pub fn plastic_step_error(error: f64, plastic: f64) -> f64 {
     if plastic > 0.0 {
         error / plastic
@@ -608,6 +610,11 @@ impl<'m, M: Material> Simulation<'m, M> {
         if sizes != got || c.previous_u.as_ref().is_some_and(|p| p.len() != state.u.len()) {
             return Err(format!("sizes (DOFs, points, contact points) {got:?} do not match this mesh's {sizes:?}"));
         }
+        // A checkpoint of format 3 or older has no flow directions.
+        let n = c.flow_directions.len();
+        if n != 0 && n != state.points.len() {
+            return Err(format!("{n} flow directions for {} points", state.points.len()));
+        }
         for (p, s) in state.points.iter_mut().zip(&c.committed) {
             p.committed = *s;
             p.trial = *s;
@@ -616,10 +623,9 @@ impl<'m, M: Material> Simulation<'m, M> {
         state.previous_u = c.previous_u;
         state.path_parameter = c.path_parameter;
         state.multipliers = c.multipliers;
-        state.flow_directions = match c.flow_directions.len() {
+        state.flow_directions = match n {
             0 => vec![[0.0; 6]; state.points.len()],
-            n if n == state.points.len() => c.flow_directions,
-            n => return Err(format!("{n} flow directions for {} points", state.points.len())),
+            _ => c.flow_directions,
         };
         self.history = c.history;
         self.counters = c.counters;
