@@ -65,9 +65,18 @@ fn main() {
         residual_tol: residual_tol.unwrap_or(defaults.residual_tol),
         increment_tol: increment_tol.unwrap_or(defaults.increment_tol),
         max_step: max_step.unwrap_or(defaults.max_step),
-        step_tol: option("--step-tol="),
         method: if double { triaxfem::solver::linear::Method::Cholesky } else { defaults.method },
         ..defaults
+    };
+    // Error-controlled steps come with their own Newton tolerances (as in a run);
+    // `--residual-tol` and `--increment-tol` still override them.
+    let settings = match option("--step-tol=") {
+        Some(tol) => SolverSettings {
+            residual_tol: residual_tol.unwrap_or(1e-5),
+            increment_tol: increment_tol.unwrap_or(1e-4),
+            ..settings.error_controlled(tol)
+        },
+        None => settings,
     };
     let mut sim = Simulation::new(&mesh, material, ratio, false, settings).expect("symbolic analysis");
     let stop = StopCriteria { relative_density: Some(0.95), ..StopCriteria::end_of_path(usize::MAX) };

@@ -342,11 +342,14 @@ pub fn execute_from(
         threads: config.threads,
         krylov_max_iterations: config.krylov_iterations,
         max_step: config.max_step,
-        step_tol: config.step_tol,
         debug_newton: config.debug_newton,
         method: config.method,
         symmetry: config.symmetry,
         ..Default::default()
+    };
+    let settings = match config.step_tol {
+        Some(tol) => settings.error_controlled(tol),
+        None => settings,
     };
     let mut sim = match &config.path {
         None => Simulation::new(&mesh, config.material.model(), config.ratio.clone(), config.unconfined, settings)?,

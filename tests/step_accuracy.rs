@@ -101,10 +101,10 @@ fn the_default_stepping_keeps_the_step_error_the_study_measured() {
 /// "Error-controlled steps") measured at most 0.28 % on 5:5:5 (0.39 % on 5:5:2
 /// and 5:1:1, which take four times as long); the bound is that plus the
 /// reference's own 0.15 %, so an estimate half as large fails (`--step-tol
-/// 0.016`, which it amounts to, measured 0.56 %).
+/// 0.016`, which it amounts to, measured 0.57 %).
 #[test]
 fn error_controlled_steps_keep_every_force_within_the_error_the_study_measured() {
-    let settings = SolverSettings { step_tol: Some(0.008), ..Default::default() };
+    let settings = SolverSettings::default().error_controlled(0.008);
     let worst = largest_error_with("5:5:5", settings, 1.0);
     assert!(worst <= 0.0028 + 0.0015, "largest force error {:.3} %", 100.0 * worst);
 }
@@ -118,7 +118,7 @@ fn an_error_controlled_run_resumes_bit_identically_from_its_checkpoint() {
     use triaxfem::material::J2Hencky;
     use triaxfem::output::checkpoint;
     let mesh = Mesh::shipped("coarse", 1.0).unwrap().unwrap();
-    let settings = SolverSettings { step_tol: Some(0.008), threads: 2, ..Default::default() };
+    let settings = SolverSettings { threads: 2, ..Default::default() }.error_controlled(0.008);
     let fresh = || {
         let material = MaterialParams::preset("ca").unwrap().model();
         Simulation::new(&mesh, material, "5:5:2".parse().unwrap(), false, settings.clone()).unwrap()

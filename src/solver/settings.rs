@@ -65,6 +65,20 @@ pub struct SolverSettings {
     pub debug_newton: bool,
 }
 
+impl SolverSettings {
+    /// Error-controlled steps of tolerance `tol` (`--step-tol`) with the Newton
+    /// tolerances that go with them, residual 1e-5 and increment 1e-4. The step
+    /// no longer depends on Newton's iteration count, so looser tolerances do not
+    /// change the step sequence; they save the CG-reused tail iterations (coarse
+    /// 5:5:2 at 0.008: 1 415 → 1 043 Newton iterations, 12–18 % of the wall time in
+    /// two back-to-back pairs) and move the forces by at most 7e-6, far below the
+    /// step error they are chosen for (docs/verification.md, "Error-controlled
+    /// steps").
+    pub fn error_controlled(self, tol: f64) -> Self {
+        SolverSettings { step_tol: Some(tol), residual_tol: 1e-5, increment_tol: 1e-4, ..self }
+    }
+}
+
 impl Default for SolverSettings {
     fn default() -> Self {
         SolverSettings {
