@@ -71,11 +71,14 @@ fn main() {
     // Error-controlled steps come with their own Newton tolerances (as in a run);
     // `--residual-tol` and `--increment-tol` still override them.
     let settings = match option("--step-tol=") {
-        Some(tol) => SolverSettings {
-            residual_tol: residual_tol.unwrap_or(1e-5),
-            increment_tol: increment_tol.unwrap_or(1e-4),
-            ..settings.error_controlled(tol)
-        },
+        Some(tol) => {
+            let controlled = settings.error_controlled(tol);
+            SolverSettings {
+                residual_tol: residual_tol.unwrap_or(controlled.residual_tol),
+                increment_tol: increment_tol.unwrap_or(controlled.increment_tol),
+                ..controlled
+            }
+        }
         None => settings,
     };
     let mut sim = Simulation::new(&mesh, material, ratio, false, settings).expect("symbolic analysis");

@@ -28,7 +28,8 @@ pub struct SolverSettings {
     /// estimated backward-Euler error of the plastic flow, relative to the step's
     /// plastic increment ([`crate::solver::stepper::plastic_step_error`]), is
     /// this value; `None`: steps grow after an easy Newton solve (≤ 4
-    /// iterations), as before.
+    /// iterations), as before. Set it with [`SolverSettings::error_controlled`],
+    /// which also sets the Newton tolerances that go with it.
     pub step_tol: Option<f64>,
     /// Threads of the assembly pool, for the run record (the caller sizes the rayon
     /// pool; the factorisation is always sequential, see `Simulation::new`).
