@@ -271,8 +271,12 @@ fn symmetrize(m: &Matrix3<f64>) -> Matrix3<f64> {
     (m + m.transpose()) * 0.5
 }
 
+/// The deviator `dev s = s − (tr s / 3) I`.
+pub fn deviator(s: &Matrix3<f64>) -> Matrix3<f64> {
+    s - Matrix3::identity() * (s.trace() / 3.0)
+}
+
 /// von Mises equivalent of a stress tensor: `√(3/2) |dev σ|`.
 pub fn von_mises(s: &Matrix3<f64>) -> f64 {
-    let dev = s - Matrix3::identity() * (s.trace() / 3.0);
-    (1.5 * dev.norm_squared()).sqrt()
+    (1.5 * deviator(s).norm_squared()).sqrt()
 }

@@ -144,14 +144,14 @@ fn decode<M: Material>(bytes: &[u8]) -> Result<(serde_json::Value, Checkpoint<M:
     if bytes.starts_with(MAGIC_V1) {
         return Err("written by an older triaxfem (checkpoint format 1); run the case again".into());
     }
-    // (stride of the multipliers, values of a record)
-    let (stride, record_len) = if bytes.starts_with(MAGIC) {
-        (MAX_PLANES, RECORD_LEN)
+    // (stride of the multipliers, values of a record, flow directions present)
+    let (stride, record_len, has_directions) = if bytes.starts_with(MAGIC) {
+        (MAX_PLANES, RECORD_LEN, true)
     } else if bytes.starts_with(MAGIC_V3) {
         // Without the plastic step error, the last column.
-        (MAX_PLANES, RECORD_LEN - 1)
+        (MAX_PLANES, RECORD_LEN - 1, false)
     } else if bytes.starts_with(MAGIC_V2) {
-        (3, CORE_COLUMNS)
+        (3, CORE_COLUMNS, false)
     } else {
         return Err("not a triaxfem checkpoint (bad magic)".into());
     };
@@ -197,7 +197,7 @@ fn decode<M: Material>(bytes: &[u8]) -> Result<(serde_json::Value, Checkpoint<M:
         1 => Leg::Unloading,
         other => return Err(format!("bad leg {other}")),
     };
-    let directions = if bytes.starts_with(MAGIC) { r.f64s()? } else { Vec::new() };
+    let directions = if has_directions { r.f64s()? } else { Vec::new() };
     if !directions.len().is_multiple_of(6) {
         return Err("inconsistent array lengths".into());
     }

@@ -331,13 +331,15 @@ pub struct CellFields {
 }
 
 impl<M: Material> Simulation<'_, M> {
-    /// Measures of the converged state (whole-particle values).
+    /// Measures of the converged state (whole-particle values); the step's
+    /// plastic step error is the solver's, recorded as given.
     pub fn record(
         &self,
         step: usize,
         summary: &ContactSummary,
         newton_iterations: usize,
         branch: Branch,
+        plastic_step_error: f64,
     ) -> StepRecord {
         let r = self.radius();
         let disp = self.punch_displacements(self.state.path_parameter);
@@ -394,7 +396,7 @@ impl<M: Material> Simulation<'_, M> {
             coordination,
             contact_force,
             contact_area,
-            plastic_step_error: 0.0,
+            plastic_step_error,
         }
     }
 

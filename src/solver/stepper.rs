@@ -26,12 +26,14 @@ use std::time::Instant;
 
 use crate::config::LoadRatio;
 use crate::contact::{ContactSurface, Planes};
+use crate::material::j2::deviator;
 use crate::material::{J2Hencky, Material};
 use crate::mesh::Mesh;
 use crate::packing::Packing;
 
 use super::assembly::Assembler;
 use super::dofs::DofMap;
+use super::finite::MaterialPoint;
 use super::geometry::Geometry;
 use super::linear::{LinearError, LinearSolver, Method};
 use super::loadpath::LoadPath;
@@ -98,19 +100,35 @@ pub struct Simulation<'m, M: Material = J2Hencky> {
 ///
 /// `N = dev σ / |dev σ|` the flow direction at the start (`n`) and end (`n+1`)
 /// of the step, `w_q` the reference volume of point `q`, `Δε̄p_q` its plastic
-/// increment; `error` and `plastic` are the two sums. Backward Euler integrates
-/// the flow with the end direction, `Δεp ∝ Δε̄p N_n+1`; the trapezoidal rule,
-/// which is second order, with `½ (N_n + N_n+1)`. Their difference,
-/// `Δε̄p ½ (N_n+1 − N_n)`, estimates the first-order method's local error, so
-/// `η` grows in proportion to the step (measured: ×1.9 for twice the step on
-/// `coarse`). Zero for a step without plastic flow.
+/// increment, over `points` (their volumes `volume(i)`); `directions` holds
+/// `N_n` of every point on entry and `N_n+1` on return. Backward Euler
+/// integrates the flow with the end direction, `Δεp ∝ Δε̄p N_n+1`; the
+/// trapezoidal rule, which is second order, with `½ (N_n + N_n+1)`. Their
+/// difference, `Δε̄p ½ (N_n+1 − N_n)`, estimates the first-order method's local
+/// error, so `η` grows in proportion to the step (measured: ×1.9 for twice the
+/// step on `coarse`). Zero for a step without plastic flow. `points` are those
+/// of the converged step: `N_n+1` from their trial output, `Δε̄p` from their
+/// trial and committed states.
 ///
 /// A point without a stress deviator at the start (the first step) counts
 /// `½ |N_n+1|` = ½, not zero: under a growing contact patch the path from the
 /// natural state is not radial. (Counted as radial, the first step of 1/40 of
 /// the way was accepted and grown, and 5:1:1 on `coarse` was 4 % low at
 /// ε = 0.02.)
-pub fn plastic_step_error(error: f64, plastic: f64) -> f64 {
+pub fn plastic_step_error<M: Material>(
+    points: &[MaterialPoint<M::State>],
+    volume: impl Fn(usize) -> f64,
+    directions: &mut [[f64; 6]],
+) -> f64 {
+    let (mut error, mut plastic) = (0.0, 0.0);
+    for (i, (p, dir)) in points.iter().zip(directions).enumerate() {
+        let new = deviatoric_direction(&p.output.cauchy);
+        let increment = M::equivalent_plastic_strain(&p.trial) - M::equivalent_plastic_strain(&p.committed);
+        let w = volume(i) * increment;
+        error += w * 0.5 * sym_norm(std::array::from_fn(|k| new[k] - dir[k]));
+        plastic += w;
+        *dir = new;
+    }
     if plastic > 0.0 {
         error / plastic
     } else {
@@ -133,8 +151,8 @@ fn next_step(step: f64, inc: f64, error: f64, tol: f64) -> f64 {
 /// `dev s / |dev s|` of a symmetric tensor as `xx, yy, zz, xy, yz, xz` (zero for
 /// a spherical one).
 fn deviatoric_direction(s: &nalgebra::Matrix3<f64>) -> [f64; 6] {
-    let mean = s.trace() / 3.0;
-    let d = [s[(0, 0)] - mean, s[(1, 1)] - mean, s[(2, 2)] - mean, s[(0, 1)], s[(1, 2)], s[(0, 2)]];
+    let dev = deviator(s);
+    let d = [dev[(0, 0)], dev[(1, 1)], dev[(2, 2)], dev[(0, 1)], dev[(1, 2)], dev[(0, 2)]];
     let n = sym_norm(d);
     if n > 0.0 {
         d.map(|v| v / n)
@@ -444,14 +462,19 @@ impl<'m, M: Material> Simulation<'m, M> {
                     }
                     let from = self.punch_displacements(s);
                     let branch = Branch::of_step(from, self.punch_displacements(new_s));
-                    let step_error = self.update_flow_directions();
+                    // Before the commit: the estimate compares the trial states
+                    // with the committed ones.
+                    let nq = self.geometry.n_quad();
+                    let step_error = plastic_step_error::<M>(
+                        &self.state.points,
+                        |i| self.geometry.dv(i / nq, i % nq),
+                        &mut self.state.flow_directions,
+                    );
                     self.state.commit(report.u, new_s);
                     self.counters.load_steps += 1;
                     self.counters.newton_iterations += report.iterations;
-                    let rec = StepRecord {
-                        plastic_step_error: step_error,
-                        ..self.record(self.history.len() + 1, &report.contact, report.iterations, branch)
-                    };
+                    let rec =
+                        self.record(self.history.len() + 1, &report.contact, report.iterations, branch, step_error);
                     self.history.push(rec);
                     last_increment = signed_inc;
                     match self.settings.step_tol {
@@ -503,23 +526,6 @@ impl<'m, M: Material> Simulation<'m, M> {
                 }
             }
         }
-    }
-
-    /// The step's [`plastic_step_error`] from the converged trial outputs and the
-    /// directions of the last converged state, which it then replaces by the
-    /// trial's (called once a step is accepted, before it is committed).
-    fn update_flow_directions(&mut self) -> f64 {
-        let nq = self.geometry.n_quad();
-        let (mut error, mut plastic) = (0.0, 0.0);
-        for (i, (p, dir)) in self.state.points.iter().zip(&mut self.state.flow_directions).enumerate() {
-            let new = deviatoric_direction(&p.output.cauchy);
-            let increment = M::equivalent_plastic_strain(&p.trial) - M::equivalent_plastic_strain(&p.committed);
-            let w = self.geometry.dv(i / nq, i % nq) * increment;
-            error += w * 0.5 * sym_norm(std::array::from_fn(|k| new[k] - dir[k]));
-            plastic += w;
-            *dir = new;
-        }
-        plastic_step_error(error, plastic)
     }
 
     /// Whether the step from `s` to `new_s` leaves the direction of the last
@@ -644,5 +650,51 @@ impl<'m, M: Material> Simulation<'m, M> {
     /// the identity alone: the octant system is solved, `solver::symmetry`).
     pub fn symmetry_group(&self) -> Vec<symmetry::AxisPermutation> {
         self.reduction.as_ref().map_or(vec![[0, 1, 2]], |r| r.group.clone())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::material::J2State;
+    use crate::solver::finite::PointOutput;
+    use nalgebra::Matrix3;
+
+    /// A converged point: stress `cauchy`, plastic strain `from` → `to`.
+    fn point(cauchy: Matrix3<f64>, from: f64, to: f64) -> MaterialPoint {
+        let state = |eqps| J2State { eqps, ..Default::default() };
+        MaterialPoint { committed: state(from), trial: state(to), output: PointOutput { cauchy, j: 1.0 } }
+    }
+
+    /// Requirement: the step-error estimate is zero for a radial (proportional)
+    /// stress path, half the change of the unit flow direction for a rotated one,
+    /// weighted by volume × plastic increment; points without plastic flow and
+    /// the stress's spherical part do not count; the directions are updated to the
+    /// step's end.
+    #[test]
+    fn the_step_error_is_the_weighted_half_change_of_the_flow_direction() {
+        let shear = |i: usize, j: usize| {
+            let mut m = Matrix3::zeros();
+            (m[(i, j)], m[(j, i)]) = (50.0, 50.0);
+            m
+        };
+        let pressure = Matrix3::identity() * -80.0;
+        let xy = deviatoric_direction(&shear(0, 1));
+        let mut directions = [xy; 3];
+        // Point 0: the same direction, doubled stress plus a pressure: radial.
+        let radial = [point(shear(0, 1) * 2.0 + pressure, 0.1, 0.2)];
+        let volume = |_| 2.0;
+        assert_eq!(plastic_step_error::<J2Hencky>(&radial, volume, &mut directions[..1]), 0.0);
+        // Point 1: rotated from xy to yz shear, |N_n+1 − N_n| = √2, with weight
+        // 2 × 0.1; point 2: rotated but elastic (no weight). η = ½ √2.
+        let mut directions = [xy; 3];
+        let pts = [point(shear(0, 1), 0.1, 0.1), point(shear(1, 2), 0.2, 0.3), point(shear(0, 2), 0.4, 0.4)];
+        let eta = plastic_step_error::<J2Hencky>(&pts, volume, &mut directions);
+        assert!((eta - 0.5 * 2f64.sqrt()).abs() < 1e-15, "{eta}");
+        assert_eq!(directions[1], deviatoric_direction(&shear(1, 2)));
+        assert_eq!(directions[2], deviatoric_direction(&shear(0, 2)));
+        // No plastic flow anywhere: zero.
+        let elastic = [point(shear(1, 2), 0.3, 0.3)];
+        assert_eq!(plastic_step_error::<J2Hencky>(&elastic, volume, &mut directions[..1]), 0.0);
     }
 }
