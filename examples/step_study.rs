@@ -21,14 +21,16 @@
 //! stops at dominant strain E, `--double` factorises in double precision (as the
 //! runs of `reference/step-convergence/` did; the default single-precision factor
 //! moves those forces by about 1e-10), `--contact-points=6` places six contact
-//! points on each curved face instead of three (`contact::FaceRule`), and the
-//! phase times are printed at the end.
+//! points on each curved face instead of three (`contact::FaceRule`),
+//! `--line-search=residual|energy` sets Newton's line search
+//! (`solver::settings::LineSearch`), and the phase times are printed at the end.
 //!
 //! Prints `strain,fx,fy,fz,steps_since_last` (whole-particle forces, N) at each
 //! study strain, then the step count and counters on standard error.
 
 use triaxfem::config::{LoadRatio, MaterialParams};
 use triaxfem::contact::FaceRule;
+use triaxfem::solver::settings::LineSearch;
 use triaxfem::solver::stepper::{Outcome, Simulation, SolverSettings, StopCriteria};
 
 fn main() {
@@ -50,6 +52,7 @@ fn main() {
     let max_step = option("--max-step=");
     let preset = args.iter().find_map(|a| a.strip_prefix("--material=")).unwrap_or("ca").to_string();
     let contact_points = args.iter().find_map(|a| a.strip_prefix("--contact-points=")).map(str::to_string);
+    let args_line_search = args.iter().find_map(|a| a.strip_prefix("--line-search=")).map(str::to_string);
     let args: Vec<&String> = args.iter().filter(|a| !a.starts_with("--")).collect();
     let late: Option<f64> = args.get(3).map(|d| d.parse().expect("a step DELTA_LATE"));
     let late_from: f64 = args.get(4).map_or(0.15, |d| d.parse().expect("a strain FROM"));
@@ -100,6 +103,17 @@ fn main() {
     let settings = match option("--max-switched=") {
         Some(n) => SolverSettings { krylov_max_switched: n as usize, ..settings },
         None => settings,
+    };
+    // `--line-search=residual|energy` overrides the rule the stepping comes with
+    // (`SolverSettings::line_search`: residual by default, energy with `--step-tol`).
+    let settings = match args_line_search.as_deref() {
+        None => settings,
+        Some("residual") => SolverSettings { line_search: LineSearch::Residual, ..settings },
+        Some("energy") => SolverSettings { line_search: LineSearch::Energy, ..settings },
+        Some(other) => {
+            eprintln!("--line-search={other}: residual or energy");
+            std::process::exit(2);
+        }
     };
     let mut sim = Simulation::new(&mesh, material, ratio, false, settings).expect("symbolic analysis");
     let stop = StopCriteria { relative_density: Some(0.95), ..StopCriteria::end_of_path(usize::MAX) };

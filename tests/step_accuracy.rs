@@ -109,6 +109,22 @@ fn error_controlled_steps_keep_every_force_within_the_error_the_study_measured()
     assert!(worst <= 0.0028 + 0.0015, "largest force error {:.3} %", 100.0 * worst);
 }
 
+/// Requirement (issue 16, steps chosen by error at the default's cost): with
+/// `--step-tol 0.03` the steps are again sized by the plastic step-error
+/// estimate, and every force on 5:5:5 to D = 0.95 stays within the error the
+/// study measured at that tolerance (at most 1.39 %, at D = 0.95; −0.14 %,
+/// −0.84 %, −0.99 %, −1.03 % at the other strains), with the reference's own
+/// 0.15 % added. That is under half the default stepping's 3.84 % (the test
+/// above), for about its factorisations (258 against 233 for 5:5:5; 319
+/// against 342 for 5:5:2; docs/verification.md, "Error-controlled steps at the
+/// default's cost").
+#[test]
+fn error_controlled_steps_at_three_hundredths_keep_the_error_the_study_measured() {
+    let settings = SolverSettings::default().error_controlled(0.03);
+    let worst = largest_error_with("5:5:5", settings, 1.0);
+    assert!(worst <= 0.0139 + 0.0015, "largest force error {:.3} %", 100.0 * worst);
+}
+
 /// Requirement: a run with error-controlled steps resumes from its checkpoint
 /// (through the file format, which carries the flow directions the next step's
 /// estimate starts from) to the same history, bit for bit, as a run that never

@@ -54,8 +54,10 @@ pub struct RunArgs {
     /// plastic flow's backward-Euler update, relative to the step's plastic
     /// increment, is this value (still at most --max-step). 0.008 kept every punch
     /// force within 0.39 % of the step-converged curve (coarse 5:5:5, 5:5:2, 5:1:1,
-    /// PTFE 5:5:2; medium 5:5:2), at six to eight times the default's steps
-    /// (docs/verification.md, "Error-controlled steps")
+    /// PTFE 5:5:2; medium 5:5:2), at six to eight times the default's steps; 0.03
+    /// halves the default stepping's largest error (1.2–1.5 % against 2.5–3.8 %)
+    /// for about its factorisations (docs/verification.md, "Error-controlled
+    /// steps")
     #[arg(long, allow_negative_numbers = true)]
     pub step_tol: Option<f64>,
     /// Output directory (default results/<ratio>-<material>-<mesh>/).

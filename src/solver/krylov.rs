@@ -26,7 +26,8 @@ pub enum KrylovFailure {
     Preconditioner,
 }
 
-fn dot(a: &[f64], b: &[f64]) -> f64 {
+/// The Euclidean inner product.
+pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 

@@ -10,7 +10,10 @@
 //!    reused), solved directly, or, for the single-precision factor
 //!    (`Method::Cholesky32`, the default), by CG on the double-precision `K`
 //!    with that factor as preconditioner (1–2 iterations);
-//! 3. line search: the full step unless `‖R‖` grows, halving down to 1/16;
+//! 3. line search: the full step unless the trial is rejected
+//!    ([`super::settings::LineSearch`]: `‖R‖` grew, and with the energy rule
+//!    also the potential's slope along the correction exceeds half its initial
+//!    magnitude), halving down to 1/16;
 //! 4. converged when `‖R‖ ≤ tol_r · max(‖f_contact‖, f_floor)`, the last
 //!    correction is below `tol_u R`, and the contact set did not change (an
 //!    iterate after a correction below `tol_u R` is assembled without its
@@ -431,6 +434,11 @@ impl<M: Material> Simulation<'_, M> {
                 // tangent, which the convergence test does not need (an iterate
                 // that does not converge after all is assembled again with it).
                 let mut s = 1.0;
+                // The potential's slope along the correction at `u` (the rollers'
+                // entries of `rhs` are zero; with the mirror reduction `rhs = T dv`
+                // and `Tᵀ` of the work residual is `Tᵀ R`, so the product is the
+                // octant's).
+                let slope0 = krylov::dot(&rhs, &self.work.residual);
                 let mut base = std::mem::take(&mut self.work.base);
                 base.clear();
                 base.extend_from_slice(&u);
@@ -445,7 +453,9 @@ impl<M: Material> Simulation<'_, M> {
                         Ok(sm) => {
                             summary = sm;
                             let new_norm = self.residual_norm();
-                            if new_norm.is_finite() && (new_norm <= norm || s < 0.1 || norm / reference < 1e-3) {
+                            let slope = krylov::dot(&rhs, &self.work.residual);
+                            let accepted = self.settings.line_search.accepts(norm, new_norm, slope0, slope);
+                            if accepted || (new_norm.is_finite() && (s < 0.1 || norm / reference < 1e-3)) {
                                 break;
                             }
                         }

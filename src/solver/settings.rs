@@ -83,15 +83,60 @@ pub struct SolverSettings {
     /// convergence test does not need; it is assembled again with the tangent if
     /// it does not converge after all. Changes no result (off only to measure it).
     pub probe_without_tangent: bool,
+    /// What Newton's line search accepts ([`LineSearch`]).
+    pub line_search: LineSearch,
     /// Print every Newton iteration to standard error (`--debug-newton`).
     pub debug_newton: bool,
+}
+
+/// When Newton's line search accepts the trial iterate `u + s Δu`
+/// (`solver::newton`); a rejected trial halves `s`, down to 1/16.
+///
+/// The residual is the gradient of an incremental potential,
+/// `R(u) = ∇Π(u)`: the hyperelastic–plastic energy with the return map as its
+/// minimiser at each point, plus the penalty energy `(λ − ε g)₊² / 2ε` of each
+/// contact point (rigid frictionless planes: the gap is linear in `x`), which
+/// is why the tangent is symmetric. Along the correction,
+/// `φ(s) = Π(u + s Δu)` has the slope `φ'(s) = Δu · R(u + s Δu)`, and
+/// `φ'(0) = −Δu · K Δu < 0`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub enum LineSearch {
+    /// Accept when `‖R‖` does not grow. The iteration-count stepping keeps
+    /// it: its steps grow after easy Newton solves and halve after failures,
+    /// so its results depend on this rule, and they are the recorded ones.
+    Residual,
+    /// Accept also when the potential has at most gone a little past its
+    /// minimum along the correction, `φ'(s) ≤ ½ |φ'(0)|` (a curvature
+    /// condition of Wolfe's kind, on the positive side only). `‖R‖` grows
+    /// when new contact points enter or material points yield during a
+    /// correction even though `Π` falls; halving such a step wastes the
+    /// iteration. Measured with `--step-tol 0.03` on `medium` 5:5:2: 5 → 2
+    /// cutbacks, 477 → 437 factorisations, forces the same to 2e-7 up to
+    /// ε = 0.15 (docs/performance.md, "An energy line search").
+    Energy,
+}
+
+impl LineSearch {
+    /// Whether the trial is accepted: `norm` and `trial_norm` are `‖R‖` at
+    /// `u` and at the trial, `slope0` and `slope` the slopes `φ'(0)` and `φ'(s)`.
+    /// A non-finite trial is never accepted.
+    pub fn accepts(self, norm: f64, trial_norm: f64, slope0: f64, slope: f64) -> bool {
+        if !trial_norm.is_finite() || !slope.is_finite() {
+            return false;
+        }
+        match self {
+            LineSearch::Residual => trial_norm <= norm,
+            LineSearch::Energy => trial_norm <= norm || slope <= 0.5 * slope0.abs(),
+        }
+    }
 }
 
 impl SolverSettings {
     /// Error-controlled steps of tolerance `tol` (`--step-tol`) with the Newton
     /// tolerances that go with them, residual 1e-5 and increment 1e-4, the
-    /// factor carried across steps and CG tried across up to four switched
-    /// contacts (docs/performance.md, "The factor carried across steps"). The step
+    /// factor carried across steps, CG tried across up to four switched
+    /// contacts (docs/performance.md, "The factor carried across steps") and
+    /// the energy line search ([`LineSearch::Energy`]). The step
     /// no longer depends on Newton's iteration count, so looser tolerances do not
     /// change the step sequence; they save the CG-reused tail iterations (coarse
     /// 5:5:2 at 0.008: 1 415 → 1 043 Newton iterations, 12–18 % of the wall time in
@@ -105,6 +150,7 @@ impl SolverSettings {
             increment_tol: 1e-4,
             carry_factor: true,
             krylov_max_switched: 4,
+            line_search: LineSearch::Energy,
             ..self
         }
     }
@@ -146,6 +192,7 @@ impl Default for SolverSettings {
             // One tangent assembly fewer per load step, bit-identical histories
             // (docs/performance.md, "The converged iterate's tangent").
             probe_without_tangent: true,
+            line_search: LineSearch::Residual,
             debug_newton: false,
         }
     }
@@ -237,4 +284,32 @@ impl StopCriteria {
 pub enum Outcome {
     Completed { reason: String },
     Incomplete { reason: String },
+}
+
+#[cfg(test)]
+mod tests {
+    use super::LineSearch;
+
+    /// Requirement: the residual rule accepts a trial only where `‖R‖` does not
+    /// grow; the energy rule also where `‖R‖` grew but the potential has gone at
+    /// most a little past its minimum along the correction (`φ'(s) ≤ ½ |φ'(0)|`);
+    /// neither accepts a non-finite trial.
+    #[test]
+    fn line_searches_accept_what_their_rule_says() {
+        let (norm, slope0) = (1.0, -2.0);
+        for rule in [LineSearch::Residual, LineSearch::Energy] {
+            assert!(rule.accepts(norm, 0.5, slope0, 5.0), "{rule:?}: a smaller residual");
+            assert!(!rule.accepts(norm, f64::NAN, slope0, -1.0), "{rule:?}: NaN");
+            assert!(!rule.accepts(norm, 0.5, slope0, f64::INFINITY), "{rule:?}: infinite slope");
+        }
+        // ‖R‖ grew; the potential still falls at s, or has passed its minimum by
+        // at most half the initial slope.
+        for slope in [-1.0, 0.0, 1.0] {
+            assert!(!LineSearch::Residual.accepts(norm, 3.0, slope0, slope));
+            assert!(LineSearch::Energy.accepts(norm, 3.0, slope0, slope), "slope {slope}");
+        }
+        // ‖R‖ grew and the minimum lies well before s: both halve.
+        assert!(!LineSearch::Residual.accepts(norm, 3.0, slope0, 1.01));
+        assert!(!LineSearch::Energy.accepts(norm, 3.0, slope0, 1.01));
+    }
 }
