@@ -38,6 +38,19 @@ fn largest_error(ratio: &str, max_step: f64, until: f64) -> f64 {
 
 /// [`largest_error`] with the solver settings `settings`.
 fn largest_error_with(ratio: &str, settings: SolverSettings, until: f64) -> f64 {
+    study_with(ratio, settings, until).worst
+}
+
+/// What [`study_with`] measured: the largest relative force error, the forces
+/// at the reference strains and the run's Newton iterations.
+struct Study {
+    worst: f64,
+    forces: Vec<[f64; 3]>,
+    newton_iterations: usize,
+}
+
+/// The run of [`largest_error_with`], with its forces and counts.
+fn study_with(ratio: &str, settings: SolverSettings, until: f64) -> Study {
     let mesh = Mesh::shipped("coarse", 1.0).unwrap().unwrap();
     let material = MaterialParams::preset("ca").unwrap().model();
     let settings = SolverSettings { threads: 2, ..settings };
@@ -56,8 +69,10 @@ fn largest_error_with(ratio: &str, settings: SolverSettings, until: f64) -> f64 
     let outcome = sim.run(&stop, end / 40.0, |_, _| true);
     assert!(matches!(outcome, Outcome::Completed { .. }), "{outcome:?}");
     let mut worst = 0.0f64;
+    let mut forces = Vec::new();
     for (e, reference) in marks {
         let rec = sim.history.iter().find(|r| (r.dominant_strain() - e).abs() < 1e-9).expect("a step at each mark");
+        forces.push(rec.force);
         for i in 0..3 {
             let error = (rec.force[i] - reference[i]) / reference[i];
             eprintln!(
@@ -69,7 +84,7 @@ fn largest_error_with(ratio: &str, settings: SolverSettings, until: f64) -> f64 
             worst = worst.max(error.abs());
         }
     }
-    worst
+    Study { worst, forces, newton_iterations: sim.counters.newton_iterations }
 }
 
 /// Requirement (issue 16): with steps of at most 0.0005, every punch force is
@@ -118,11 +133,32 @@ fn error_controlled_steps_keep_every_force_within_the_error_the_study_measured()
 /// above), for about its factorisations (258 against 233 for 5:5:5; 319
 /// against 342 for 5:5:2; docs/verification.md, "Error-controlled steps at the
 /// default's cost").
+///
+/// The same run with the residual line search (`LineSearch::Residual`) lands
+/// on the same forces but needs more Newton iterations (measured: 380 against
+/// 374, forces within 1.05e-7): the energy rule, which `--step-tol` selects,
+/// changes how Newton gets there, not where. The force bound, 3.2e-6, is twice
+/// the largest move the tolerance study measured for Newton's `--step-tol`
+/// tolerances (1.6e-6 each).
 #[test]
 fn error_controlled_steps_at_three_hundredths_keep_the_error_the_study_measured() {
+    use triaxfem::solver::settings::LineSearch;
     let settings = SolverSettings::default().error_controlled(0.03);
-    let worst = largest_error_with("5:5:5", settings, 1.0);
-    assert!(worst <= 0.0139 + 0.0015, "largest force error {:.3} %", 100.0 * worst);
+    assert_eq!(settings.line_search, LineSearch::Energy);
+    let energy = study_with("5:5:5", settings.clone(), 1.0);
+    assert!(energy.worst <= 0.0139 + 0.0015, "largest force error {:.3} %", 100.0 * energy.worst);
+    let residual = study_with("5:5:5", SolverSettings { line_search: LineSearch::Residual, ..settings }, 1.0);
+    for (a, b) in energy.forces.iter().zip(&residual.forces) {
+        for i in 0..3 {
+            assert!((a[i] - b[i]).abs() <= 3.2e-6 * b[i], "energy {a:?} vs residual {b:?}");
+        }
+    }
+    assert!(
+        energy.newton_iterations < residual.newton_iterations,
+        "energy line search: {} Newton iterations, residual: {}",
+        energy.newton_iterations,
+        residual.newton_iterations
+    );
 }
 
 /// Requirement: a run with error-controlled steps resumes from its checkpoint

@@ -51,8 +51,8 @@ fn elastic(young: f64, nu: f64) -> J2Hencky {
 }
 
 /// `(u/R, F/F_Hertz − 1)` of the z punch at every step of a uniaxial run of
-/// `elastic(4000, 0.4)` (R = 1) from u/R = 0.005 on, where the patch spans
-/// more than a face of `medium`.
+/// `elastic(4000, 0.4)` (R = 1) from u/R = 0.005 on (where the patch spans
+/// more than a face of `medium`; on `coarse` only with six points).
 fn hertz_errors(sim: &Simulation) -> Vec<(f64, f64)> {
     sim.history
         .iter()
