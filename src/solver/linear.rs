@@ -369,9 +369,12 @@ impl LinearSolver {
 /// its diagonal block `L_ss L_ssᵀ` and solves `L_rs = L_rs L_ss⁻ᵀ` below it.
 /// A supernode reads only supernodes of its own subtree, so two sets of disjoint
 /// subtrees can be factorised concurrently, and the supernodes above them
-/// (the top separators) afterwards in order. Each supernode's arithmetic is the
-/// same whichever thread does it and whenever, so the factor is bit-identical
-/// for any number of threads.
+/// (the top separators) afterwards in order. A top supernode's columns are cut
+/// in two, and the descendants' updates of either part done on its own thread
+/// (most of a top supernode's time is these updates: on `medium` 25 of the
+/// root's 30 ms, 730 descendants). Each entry of the factor receives the same
+/// operations in the same order whichever thread does them and whenever, so
+/// the factor is bit-identical for any number of threads.
 ///
 /// The split is chosen once, from the flop count of each supernode
 /// (`c³/3 + c² r + c r²` for `c` columns and `r` pattern rows; [`two_sets`]),
@@ -402,6 +405,9 @@ struct TreePlan {
     /// concurrently; then `top` in increasing order.
     sets: [Vec<std::ops::Range<usize>>; 2],
     top: Vec<usize>,
+    /// For each top supernode, the column from which its descendants' updates
+    /// are done on the second thread: half the update flops on either side.
+    cuts: Vec<usize>,
 }
 
 /// The dense kernels of the top supernodes (above the two sets) run on two
@@ -486,6 +492,32 @@ impl TreeLlt {
             })
             .max()
             .unwrap_or(0);
+        // Each column of a top supernode receives, from a descendant with `m`
+        // rows from that column down and `dc` columns, `m dc` multiply-adds.
+        let cuts = top
+            .iter()
+            .map(|&s| {
+                let mut weight = vec![0.0; begin[s + 1] - begin[s]];
+                for &d in &lists[s] {
+                    let dp = &pat[pattern_ptr[d]..pattern_ptr[d + 1]];
+                    let (p0, p1) = rows_within(dp, begin[s]..begin[s + 1]);
+                    let dc = (begin[d + 1] - begin[d]) as f64;
+                    for (jj, &row) in dp[p0..p1].iter().enumerate() {
+                        weight[row - begin[s]] += (dp.len() - p0 - jj) as f64 * dc;
+                    }
+                }
+                let half = weight.iter().sum::<f64>() / 2.0;
+                let mut sum = 0.0;
+                begin[s]
+                    + weight
+                        .iter()
+                        .take_while(|&&w| {
+                            sum += w;
+                            sum <= half
+                        })
+                        .count()
+            })
+            .collect();
         let max_cols = (0..ns).map(|s| begin[s + 1] - begin[s]).max().unwrap_or(0);
         let req = faer::linalg::cholesky::llt::factor::cholesky_in_place_scratch::<f32>(
             max_cols,
@@ -510,6 +542,7 @@ impl TreeLlt {
             updates,
             sets,
             top,
+            cuts,
         };
         Some(TreeLlt { plan, work })
     }
@@ -542,7 +575,7 @@ impl TreeLlt {
                         (head, base),
                         &mut tail[..plan.val_ptr[s + 1] - plan.val_ptr[s]],
                         work,
-                        Par::Seq,
+                        None,
                     )?;
                 }
             }
@@ -552,9 +585,10 @@ impl TreeLlt {
         let (r0, r1) = rayon::join(|| run(p0, w0), || run(p1, w1));
         r0?;
         r1?;
-        for &s in &plan.top {
+        for (&s, &cut) in plan.top.iter().zip(&plan.cuts) {
             let (head, tail) = l.split_at_mut(plan.val_ptr[s]);
-            plan.supernode(s, values, (head, 0), &mut tail[..plan.val_ptr[s + 1] - plan.val_ptr[s]], w0, TOP_PAR)?;
+            let ls = &mut tail[..plan.val_ptr[s + 1] - plan.val_ptr[s]];
+            plan.supernode(s, values, (head, 0), ls, w0, Some((cut, &mut *w1)))?;
         }
         Ok(())
     }
@@ -563,6 +597,11 @@ impl TreeLlt {
 impl TreePlan {
     /// Supernode `s` of the matrix with `values` (in the pattern's order) into
     /// `ls`, its descendants' values in `head` (which starts at value `base`).
+    /// With `split = Some((h, helper))` the descendants' updates of columns
+    /// `h..` are done on a second thread with `helper`'s scratch, those of the
+    /// columns before `h` on this one; each column receives the same updates in
+    /// the same order either way; the dense kernels then run on two threads too
+    /// ([`TOP_PAR`]).
     fn supernode(
         &self,
         s: usize,
@@ -570,63 +609,40 @@ impl TreePlan {
         (head, base): (&[f32], usize),
         ls: &mut [f32],
         work: &mut TreeWork,
-        par: Par,
+        split: Option<(usize, &mut TreeWork)>,
     ) -> Result<(), usize> {
-        use faer::linalg::matmul::{matmul, triangular, triangular::BlockStructure};
-        use faer::{Accum, MatRef};
+        let par = if split.is_some() { TOP_PAR } else { Par::Seq };
         let (s0, s1) = (self.begin[s], self.begin[s + 1]);
         let nc = s1 - s0;
         let pattern = &self.pattern[self.pattern_ptr[s]..self.pattern_ptr[s + 1]];
         let nr = nc + pattern.len();
-        let local = &mut work.local;
+        let TreeWork { local, rows, update, stack } = work;
         for (i, &row) in pattern.iter().enumerate() {
             local[row] = nc + i;
         }
-        let at = |row: usize, local: &[usize]| if row < s1 { row - s0 } else { local[row] };
         ls.fill(0.0);
         for j in s0..s1 {
             for k in self.col_ptr[j]..self.col_ptr[j + 1] {
-                ls[(j - s0) * nr + at(self.row_idx[k], local)] += values[self.source[k]];
+                let row = self.row_idx[k];
+                ls[(j - s0) * nr + if row < s1 { row - s0 } else { local[row] }] += values[self.source[k]];
             }
         }
-        for &d in &self.updates[self.update_ptr[s]..self.update_ptr[s + 1]] {
-            let dc = self.begin[d + 1] - self.begin[d];
-            let dp = &self.pattern[self.pattern_ptr[d]..self.pattern_ptr[d + 1]];
-            let dr = dc + dp.len();
-            let ld = MatRef::from_column_major_slice(&head[self.val_ptr[d] - base..self.val_ptr[d + 1] - base], dr, dc);
-            let (p0, p1) = rows_within(dp, s0..s1);
-            let (m, k) = (dp.len() - p0, p1 - p0);
-            let rows = ld.subrows(dc + p0, m);
-            let (top_rows, bottom_rows) = rows.split_at_row(k);
-            {
-                let u = MatMut::from_column_major_slice_mut(&mut work.update[..m * k], m, k);
-                let (u_top, u_bottom) = u.split_at_row_mut(k);
-                triangular::matmul(
-                    u_top,
-                    BlockStructure::TriangularLower,
-                    Accum::Replace,
-                    top_rows,
-                    BlockStructure::Rectangular,
-                    top_rows.transpose(),
-                    BlockStructure::Rectangular,
-                    1.0f32,
-                    par,
+        let descendants = &self.updates[self.update_ptr[s]..self.update_ptr[s + 1]];
+        let local = &*local;
+        let updates = |columns: std::ops::Range<usize>, part: &mut [f32], rows: &mut Vec<usize>, update: &mut [f32]| {
+            for &d in descendants {
+                self.update(s, d, (head, base), (columns.clone(), part), local, (rows, update));
+            }
+        };
+        match split {
+            Some((h, helper)) if s0 < h && h < s1 => {
+                let (left, right) = ls.split_at_mut((h - s0) * nr);
+                rayon::join(
+                    || updates(s0..h, left, rows, update),
+                    || updates(h..s1, right, &mut helper.rows, &mut helper.update),
                 );
-                matmul(u_bottom, Accum::Replace, bottom_rows, top_rows.transpose(), 1.0f32, par);
             }
-            let u = &work.update[..m * k];
-            work.rows.clear();
-            work.rows.extend(dp[p0 + k..].iter().map(|&r| local[r]));
-            for jj in 0..k {
-                let col = &mut ls[(dp[p0 + jj] - s0) * nr..][..nr];
-                let uj = &u[jj * m..][..m];
-                for ii in jj..k {
-                    col[dp[p0 + ii] - s0] -= uj[ii];
-                }
-                for (&row, &v) in work.rows.iter().zip(&uj[k..]) {
-                    col[row] -= v;
-                }
-            }
+            _ => updates(s0..s1, ls, rows, update),
         }
         let lsm = MatMut::from_column_major_slice_mut(ls, nr, nc);
         let (mut top, mut bottom) = lsm.split_at_row_mut(nc);
@@ -634,11 +650,11 @@ impl TreePlan {
             top.rb_mut(),
             LltRegularization::default(),
             par,
-            MemStack::new(&mut work.stack),
+            MemStack::new(stack),
             Default::default(),
         );
         for &row in pattern {
-            local[row] = usize::MAX;
+            work.local[row] = usize::MAX;
         }
         if let Err(faer::linalg::cholesky::llt::factor::LltError::NonPositivePivot { index }) = result {
             return Err(index + s0);
@@ -649,6 +665,66 @@ impl TreePlan {
             par,
         );
         Ok(())
+    }
+
+    /// Subtracts descendant `d`'s update `L_d,J L_d,Jᵀ` from supernode `s`'s
+    /// global columns `columns` (a part of `s`'s, stored in `part`, `s`'s rows
+    /// each): `J` are `d`'s rows in those columns, the product is taken with
+    /// `d`'s rows from the first of them down. `local` maps `s`'s pattern rows
+    /// to their place in a column.
+    fn update(
+        &self,
+        s: usize,
+        d: usize,
+        (head, base): (&[f32], usize),
+        (columns, part): (std::ops::Range<usize>, &mut [f32]),
+        local: &[usize],
+        (rows, update): (&mut Vec<usize>, &mut [f32]),
+    ) {
+        use faer::linalg::matmul::{matmul, triangular, triangular::BlockStructure};
+        use faer::{Accum, MatRef};
+        let (s0, s1) = (self.begin[s], self.begin[s + 1]);
+        let nr = s1 - s0 + self.pattern_ptr[s + 1] - self.pattern_ptr[s];
+        let dc = self.begin[d + 1] - self.begin[d];
+        let dp = &self.pattern[self.pattern_ptr[d]..self.pattern_ptr[d + 1]];
+        let (p0, p1) = rows_within(dp, columns.clone());
+        if p0 == p1 {
+            return;
+        }
+        // `d`'s rows from the first in `columns` down: `k` in `columns`, then
+        // those of `s`'s later columns and of its pattern.
+        let (m, k) = (dp.len() - p0, p1 - p0);
+        let ld = MatRef::from_column_major_slice(
+            &head[self.val_ptr[d] - base..self.val_ptr[d + 1] - base],
+            dc + dp.len(),
+            dc,
+        );
+        let (top_rows, bottom_rows) = ld.subrows(dc + p0, m).split_at_row(k);
+        {
+            let u = MatMut::from_column_major_slice_mut(&mut update[..m * k], m, k);
+            let (u_top, u_bottom) = u.split_at_row_mut(k);
+            triangular::matmul(
+                u_top,
+                BlockStructure::TriangularLower,
+                Accum::Replace,
+                top_rows,
+                BlockStructure::Rectangular,
+                top_rows.transpose(),
+                BlockStructure::Rectangular,
+                1.0f32,
+                Par::Seq,
+            );
+            matmul(u_bottom, Accum::Replace, bottom_rows, top_rows.transpose(), 1.0f32, Par::Seq);
+        }
+        let u = &update[..m * k];
+        rows.clear();
+        rows.extend(dp[p0..].iter().map(|&r| if r < s1 { r - s0 } else { local[r] }));
+        for jj in 0..k {
+            let col = &mut part[(dp[p0 + jj] - columns.start) * nr..][..nr];
+            for (&row, &v) in rows[jj..].iter().zip(&u[jj * m + jj..(jj + 1) * m]) {
+                col[row] -= v;
+            }
+        }
     }
 }
 
