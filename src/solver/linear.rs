@@ -840,7 +840,8 @@ mod tests {
     use crate::solver::{assembly::apply_constraints, dofs::DofMap, elastic::ElasticProblem, ordering};
 
     /// Requirement: the single-precision factor, computed subtree by subtree with
-    /// two subtree sets at the same time, is faer's supernodal factor of the same
+    /// two subtree sets at the same time and each top supernode's updates in two
+    /// parts of its columns, is faer's supernodal factor of the same
     /// scaled matrix (the elastic stiffness of `coarse` with its rollers, the
     /// nested-dissection ordering of a run), and it has the same bits with one
     /// thread or two. Bound: 1e-6 of the largest entry, about sixteen units of
@@ -873,6 +874,10 @@ mod tests {
             "the split has two subtree sets and a top: {:?}, {}",
             plan.sets,
             plan.top.len()
+        );
+        assert!(
+            plan.top.iter().zip(&plan.cuts).all(|(&s, &cut)| plan.begin[s] < cut && cut < plan.begin[s + 1]),
+            "every top supernode's updates are cut in two parts"
         );
         let mut faer_l = vec![0.0f32; symbolic.len_val()];
         let mut stack = MemBuffer::new(symbolic.factorize_numeric_llt_scratch::<f32>(Par::Seq, Default::default()));
