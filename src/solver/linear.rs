@@ -88,6 +88,9 @@ enum Factor {
     /// `diagonal[j]` the position of `A_jj` in the pattern (found once), `scale`
     /// the diagonal of `S`, `work` the right-hand side in single precision.
     Cholesky32 {
+        /// faer's symbolic analysis, which [`TreeLlt`] copied; kept for the
+        /// tests that compare with faer's own factor and solve.
+        #[cfg(test)]
         symbolic: SymbolicCholesky<usize>,
         l: Vec<f32>,
         values: Vec<f32>,
@@ -188,9 +191,8 @@ impl LinearSolver {
             }
             Method::Cholesky32 => {
                 let symbolic = symmetric(ord).map_err(|e| internal(&e))?;
-                let req = symbolic
-                    .factorize_numeric_llt_scratch::<f32>(par, Default::default())
-                    .or(symbolic.solve_in_place_scratch::<f32>(1, par));
+                // The tree's factorisation and solves bring their own scratch.
+                let req = faer::dyn_stack::StackReq::EMPTY;
                 let l = vec![0.0f32; symbolic.len_val()];
                 let values = vec![0.0; pattern.row_idx.len()];
                 let diagonal = (0..n)
@@ -200,7 +202,17 @@ impl LinearSolver {
                 // Always supernodal (`FORCE_SUPERNODAL` above).
                 let tree =
                     Box::new(TreeLlt::new(&symbolic, sym.as_ref()).ok_or_else(|| internal(&"simplicial factor"))?);
-                (Factor::Cholesky32 { symbolic, l, values, diagonal, scale, work, tree }, req)
+                let factor = Factor::Cholesky32 {
+                    #[cfg(test)]
+                    symbolic,
+                    l,
+                    values,
+                    diagonal,
+                    scale,
+                    work,
+                    tree,
+                };
+                (factor, req)
             }
             Method::Ldlt => {
                 let symbolic = symmetric(ord).map_err(|e| internal(&e))?;
@@ -318,15 +330,14 @@ impl LinearSolver {
             return Err(LinearError::Internal("solve called before a successful factorisation".into()));
         }
         let n = rhs.len();
-        if let Factor::Cholesky32 { symbolic, l, scale, work, .. } = &mut self.factor {
-            for i in 0..n {
-                work[i] = (rhs[i] * scale[i]) as f32;
+        if let Factor::Cholesky32 { l, scale, work, tree, .. } = &mut self.factor {
+            // `work` in the factor's order: entry `new` is row `fwd[new]`.
+            for (w, &old) in work.iter_mut().zip(&tree.fwd) {
+                *w = (rhs[old] * scale[old]) as f32;
             }
-            let b = MatMut::from_column_major_slice_mut(&mut work[..], n, 1);
-            let stack = MemStack::new(&mut self.buffer);
-            LltRef::new(symbolic, l).solve_in_place_with_conj(Conj::No, b, self.par, stack);
-            for i in 0..n {
-                rhs[i] = work[i] as f64 * scale[i];
+            tree.solve(l, work);
+            for (w, &old) in work.iter().zip(&tree.fwd) {
+                rhs[old] = *w as f64 * scale[old];
             }
             if !rhs.iter().all(|v| v.is_finite()) {
                 return Err(LinearError::Singular { index: 0 });
@@ -358,10 +369,11 @@ impl LinearSolver {
 }
 
 /// The supernodal `L Lᵀ` of [`Method::Cholesky32`], factorised supernode by
-/// supernode with two independent parts of the elimination tree at the same time.
+/// supernode with two independent parts of the elimination tree at the same
+/// time, and solved the same way ([`TreeLlt::solve`]).
 ///
 /// faer's symbolic analysis fixes the supernodes, their row patterns and the
-/// layout of the factor's values; faer's own solves read the factor. The numeric
+/// layout of the factor's values. The numeric
 /// factorisation is this struct's, left-looking as faer's: a supernode `s`
 /// gathers its columns of `Â` into its dense block `L_s` (rows: its own columns,
 /// then its pattern), subtracts the update `L_d,rows L_d,colsᵀ` of every
@@ -382,6 +394,13 @@ impl LinearSolver {
 struct TreeLlt {
     plan: TreePlan,
     work: [TreeWork; 2],
+    /// The fill-reducing permutation: row `fwd[new]` of the matrix is row
+    /// `new` of the factor.
+    fwd: Vec<usize>,
+    /// The solves' scratch: the forward solve's deferred products (see
+    /// [`TreeLlt::solve`]) and a copy of the solution for the backward one.
+    deferred: Vec<f32>,
+    frozen: Vec<f32>,
 }
 
 /// What [`TreeLlt`] factorises and in which order.
@@ -408,6 +427,12 @@ struct TreePlan {
     /// For each top supernode, the column from which its descendants' updates
     /// are done on the second thread: half the update flops on either side.
     cuts: Vec<usize>,
+    /// For each supernode of the sets, how many of its pattern rows lie in its
+    /// own subtree (the rest are rows of the top); the forward solve's deferred
+    /// products of supernode `s` are `deferred[defer_ptr[s]..defer_ptr[s + 1]]`.
+    own: Vec<usize>,
+    defer_ptr: Vec<usize>,
+    in_top: Vec<bool>,
 }
 
 /// The dense kernels of the top supernodes (above the two sets) run on two
@@ -419,12 +444,14 @@ const TOP_PAR: Par = Par::Rayon(match std::num::NonZeroUsize::new(2) {
 });
 
 /// One thread's scratch: the local row of each global row in the current
-/// supernode, the dense update, the dense Cholesky's stack.
+/// supernode, the dense update, the dense Cholesky's stack, and a supernode's
+/// pattern rows of a vector in the solves.
 struct TreeWork {
     local: Vec<usize>,
     rows: Vec<usize>,
     update: Vec<f32>,
     stack: MemBuffer,
+    column: Vec<f32>,
 }
 
 impl TreeLlt {
@@ -468,9 +495,9 @@ impl TreeLlt {
             updates.extend_from_slice(l);
             update_ptr.push(updates.len());
         }
-        let inv: Vec<usize> = match symbolic.perm() {
-            Some(p) => p.arrays().1.to_vec(),
-            None => (0..n).collect(),
+        let (fwd, inv): (Vec<usize>, Vec<usize>) = match symbolic.perm() {
+            Some(p) => (p.arrays().0.to_vec(), p.arrays().1.to_vec()),
+            None => ((0..n).collect(), (0..n).collect()),
         };
         let (col_ptr, row_idx, source) = permuted_lower(&inv, pattern);
         let flops: Vec<f64> = (0..ns)
@@ -524,12 +551,30 @@ impl TreeLlt {
             Par::Seq,
             Default::default(),
         );
+        let max_pattern = (0..ns).map(|s| pattern_ptr[s + 1] - pattern_ptr[s]).max().unwrap_or(0);
         let work = [0, 1].map(|_| TreeWork {
             local: vec![usize::MAX; n],
             rows: Vec::new(),
             update: vec![0.0; max_update],
             stack: MemBuffer::new(req),
+            column: vec![0.0; max_pattern],
         });
+        // A set supernode's pattern rows beyond its subtree's last column are
+        // rows of the top (its subtree's ancestors).
+        let mut own: Vec<usize> = (0..ns).map(|s| pattern_ptr[s + 1] - pattern_ptr[s]).collect();
+        for range in sets.iter().flatten() {
+            let end = begin[range.end];
+            for s in range.clone() {
+                own[s] = pat[pattern_ptr[s]..pattern_ptr[s + 1]].partition_point(|&r| r < end);
+            }
+        }
+        let mut in_top = vec![false; ns];
+        top.iter().for_each(|&s| in_top[s] = true);
+        let mut defer_ptr = vec![0];
+        for s in 0..ns {
+            let deferred = if in_top[s] { 0 } else { pattern_ptr[s + 1] - pattern_ptr[s] - own[s] };
+            defer_ptr.push(defer_ptr[s] + deferred);
+        }
         let plan = TreePlan {
             col_ptr,
             row_idx,
@@ -543,8 +588,12 @@ impl TreeLlt {
             sets,
             top,
             cuts,
+            own,
+            defer_ptr,
+            in_top,
         };
-        Some(TreeLlt { plan, work })
+        let deferred = vec![0.0; plan.defer_ptr[ns]];
+        Some(TreeLlt { plan, work, fwd, deferred, frozen: vec![0.0; n] })
     }
 
     /// The factor of the matrix with `values` in the pattern's order, into
@@ -552,18 +601,7 @@ impl TreeLlt {
     /// not positive definite.
     fn factorize(&mut self, l: &mut [f32], values: &[f32]) -> Result<(), usize> {
         let (plan, [w0, w1]) = (&self.plan, &mut self.work);
-        // Cut `l` into the pieces of the two sets (whole subtrees, disjoint ranges).
-        let mut ranges: Vec<(std::ops::Range<usize>, usize)> =
-            (0..2).flat_map(|k| plan.sets[k].iter().map(move |r| (r.clone(), k))).collect();
-        ranges.sort_unstable_by_key(|(r, _)| r.start);
-        let mut pieces: [Vec<(std::ops::Range<usize>, &mut [f32])>; 2] = [Vec::new(), Vec::new()];
-        let (mut rest, mut at): (&mut [f32], usize) = (&mut l[..], 0);
-        for (range, k) in ranges {
-            let (lo, hi) = (plan.val_ptr[range.start], plan.val_ptr[range.end]);
-            let (piece, tail) = std::mem::take(&mut rest)[lo - at..].split_at_mut(hi - lo);
-            pieces[k].push((range, piece));
-            (rest, at) = (tail, hi);
-        }
+        let pieces = plan.pieces(&plan.val_ptr, l);
         let run = |pieces: Vec<(std::ops::Range<usize>, &mut [f32])>, work: &mut TreeWork| -> Result<(), usize> {
             for (range, piece) in pieces {
                 let base = plan.val_ptr[range.start];
@@ -592,9 +630,132 @@ impl TreeLlt {
         }
         Ok(())
     }
+
+    /// Solves `L Lᵀ y = x` in place, `x` in the permuted order, with the factor
+    /// `l`: the same operations on every entry, in the same order, as faer's
+    /// supernodal solve, with the two sets' supernodes on two threads.
+    ///
+    /// Forward (`L z = x`, supernodes increasing): supernode `s` solves
+    /// `L_ss z_s = x_s` and subtracts `L_rs z_s` from its pattern rows. A set's
+    /// subtree writes only its own rows and the top's; its products for the
+    /// top's rows are kept (`deferred`) and subtracted after both sets, in
+    /// increasing supernode order between the top supernodes' own steps, which
+    /// is faer's order. Backward (`Lᵀ y = z`, decreasing): supernode `s`
+    /// subtracts `L_rsᵀ y_r` and solves `L_ssᵀ y_s`, reading only its
+    /// ancestors: the top first, then the two sets at the same time, reading
+    /// the top's rows from a copy.
+    fn solve(&mut self, l: &[f32], x: &mut [f32]) {
+        let (plan, [w0, w1]) = (&self.plan, &mut self.work);
+        {
+            let (xs, ds) = (plan.pieces(&plan.begin, x), plan.pieces(&plan.defer_ptr, &mut self.deferred));
+            let forward = |xs: Vec<(std::ops::Range<usize>, &mut [f32])>,
+                           ds: Vec<(std::ops::Range<usize>, &mut [f32])>,
+                           column: &mut [f32]| {
+                for ((range, xp), (_, dp)) in xs.into_iter().zip(ds) {
+                    let (c0, d0) = (plan.begin[range.start], plan.defer_ptr[range.start]);
+                    for s in range {
+                        let tmp = plan.forward(l, s, &mut xp[plan.begin[s] - c0..plan.begin[s + 1] - c0], column);
+                        let pattern = &plan.pattern[plan.pattern_ptr[s]..plan.pattern_ptr[s + 1]];
+                        let own = plan.own[s];
+                        for (&row, &v) in pattern[..own].iter().zip(&tmp[..own]) {
+                            xp[row - c0] -= v;
+                        }
+                        dp[plan.defer_ptr[s] - d0..plan.defer_ptr[s + 1] - d0].copy_from_slice(&tmp[own..]);
+                    }
+                }
+            };
+            let ([x0, x1], [d0, d1]) = (xs, ds);
+            rayon::join(|| forward(x0, d0, &mut w0.column), || forward(x1, d1, &mut w1.column));
+        }
+        for s in 0..plan.in_top.len() {
+            let pattern = &plan.pattern[plan.pattern_ptr[s]..plan.pattern_ptr[s + 1]];
+            if plan.in_top[s] {
+                let tmp = plan.forward(l, s, &mut x[plan.begin[s]..plan.begin[s + 1]], &mut w0.column);
+                for (&row, &v) in pattern.iter().zip(tmp.iter()) {
+                    x[row] -= v;
+                }
+            } else {
+                let deferred = &self.deferred[plan.defer_ptr[s]..plan.defer_ptr[s + 1]];
+                for (&row, &v) in pattern[plan.own[s]..].iter().zip(deferred) {
+                    x[row] -= v;
+                }
+            }
+        }
+        for &s in plan.top.iter().rev() {
+            let column = &mut w0.column[..plan.pattern_ptr[s + 1] - plan.pattern_ptr[s]];
+            for (c, &row) in column.iter_mut().zip(&plan.pattern[plan.pattern_ptr[s]..plan.pattern_ptr[s + 1]]) {
+                *c = x[row];
+            }
+            plan.backward(l, s, &mut x[plan.begin[s]..plan.begin[s + 1]], column);
+        }
+        self.frozen.copy_from_slice(x);
+        let frozen = &self.frozen[..];
+        let backward = |xs: Vec<(std::ops::Range<usize>, &mut [f32])>, column: &mut [f32]| {
+            for (range, xp) in xs {
+                let c0 = plan.begin[range.start];
+                for s in range.rev() {
+                    let pattern = &plan.pattern[plan.pattern_ptr[s]..plan.pattern_ptr[s + 1]];
+                    let column = &mut column[..pattern.len()];
+                    for (k, (c, &row)) in column.iter_mut().zip(pattern).enumerate() {
+                        *c = if k < plan.own[s] { xp[row - c0] } else { frozen[row] };
+                    }
+                    plan.backward(l, s, &mut xp[plan.begin[s] - c0..plan.begin[s + 1] - c0], column);
+                }
+            }
+        };
+        let [x0, x1] = plan.pieces(&plan.begin, x);
+        rayon::join(|| backward(x0, &mut w0.column), || backward(x1, &mut w1.column));
+    }
 }
 
 impl TreePlan {
+    /// `buf` cut into the two sets' pieces: supernode range `r`'s piece is
+    /// `buf[offsets[r.start]..offsets[r.end]]` (whole subtrees, disjoint).
+    fn pieces<'a>(&self, offsets: &[usize], buf: &'a mut [f32]) -> [Vec<(std::ops::Range<usize>, &'a mut [f32])>; 2] {
+        let mut ranges: Vec<(std::ops::Range<usize>, usize)> =
+            (0..2).flat_map(|k| self.sets[k].iter().map(move |r| (r.clone(), k))).collect();
+        ranges.sort_unstable_by_key(|(r, _)| r.start);
+        let mut pieces = [Vec::new(), Vec::new()];
+        let (mut rest, mut at) = (buf, 0);
+        for (range, k) in ranges {
+            let (lo, hi) = (offsets[range.start], offsets[range.end]);
+            let (piece, tail) = std::mem::take(&mut rest)[lo - at..].split_at_mut(hi - lo);
+            pieces[k].push((range, piece));
+            (rest, at) = (tail, hi);
+        }
+        pieces
+    }
+
+    /// Supernode `s`'s forward step: `x_s = L_ss⁻¹ x_s` in place, and the
+    /// product `L_rs x_s` for its pattern rows, in `column`.
+    fn forward<'c>(&self, l: &[f32], s: usize, x_s: &mut [f32], column: &'c mut [f32]) -> &'c [f32] {
+        let (ls_top, ls_bottom) = self.block(l, s);
+        let mut x_s = MatMut::from_column_major_slice_mut(x_s, ls_top.ncols(), 1);
+        faer::linalg::triangular_solve::solve_lower_triangular_in_place(ls_top, x_s.rb_mut(), Par::Seq);
+        let tmp = &mut column[..ls_bottom.nrows()];
+        let t = MatMut::from_column_major_slice_mut(tmp, ls_bottom.nrows(), 1);
+        faer::linalg::matmul::matmul(t, faer::Accum::Replace, ls_bottom, x_s.rb(), 1.0f32, Par::Seq);
+        &column[..ls_bottom.nrows()]
+    }
+
+    /// Supernode `s`'s backward step: `x_s = L_ss⁻ᵀ (x_s − L_rsᵀ y_r)` in place,
+    /// `y_r` (its pattern rows of the solution) in `column`.
+    fn backward(&self, l: &[f32], s: usize, x_s: &mut [f32], column: &[f32]) {
+        let (ls_top, ls_bottom) = self.block(l, s);
+        let mut x_s = MatMut::from_column_major_slice_mut(x_s, ls_top.ncols(), 1);
+        let y_r = faer::MatRef::from_column_major_slice(column, ls_bottom.nrows(), 1);
+        faer::linalg::matmul::matmul(x_s.rb_mut(), faer::Accum::Add, ls_bottom.transpose(), y_r, -1.0f32, Par::Seq);
+        faer::linalg::triangular_solve::solve_upper_triangular_in_place(ls_top.transpose(), x_s, Par::Seq);
+    }
+
+    /// Supernode `s`'s block of the factor `l`: its diagonal block and the
+    /// rows below it.
+    fn block<'a>(&self, l: &'a [f32], s: usize) -> (faer::MatRef<'a, f32>, faer::MatRef<'a, f32>) {
+        let nc = self.begin[s + 1] - self.begin[s];
+        let nr = nc + self.pattern_ptr[s + 1] - self.pattern_ptr[s];
+        faer::MatRef::from_column_major_slice(&l[self.val_ptr[s]..self.val_ptr[s + 1]], nr, nc).split_at_row(nc)
+    }
+
     /// Supernode `s` of the matrix with `values` (in the pattern's order) into
     /// `ls`, its descendants' values in `head` (which starts at value `base`).
     /// With `split = Some((h, helper))` the descendants' updates of columns
@@ -616,7 +777,7 @@ impl TreePlan {
         let nc = s1 - s0;
         let pattern = &self.pattern[self.pattern_ptr[s]..self.pattern_ptr[s + 1]];
         let nr = nc + pattern.len();
-        let TreeWork { local, rows, update, stack } = work;
+        let TreeWork { local, rows, update, stack, .. } = work;
         for (i, &row) in pattern.iter().enumerate() {
             local[row] = nc + i;
         }
@@ -847,8 +1008,11 @@ mod tests {
     /// thread or two. Bound: 1e-6 of the largest entry, about sixteen units of
     /// single precision's last place there (two summation orders of the same
     /// products); measured: bit for bit here, and within 3.3e-7 on `paper`.
+    /// The tree's solve, two subtree sets at the same time, is faer's
+    /// supernodal solve with the same factor to the bit, on one thread or two
+    /// (the same operations in the same order).
     #[test]
-    fn the_tree_factor_is_faers_supernodal_factor_for_any_thread_count() {
+    fn the_tree_factor_and_its_solve_are_faers_for_any_thread_count() {
         let mesh = Mesh::shipped("coarse", 1.0).unwrap().unwrap();
         let problem = ElasticProblem::new(&mesh, IsotropicElastic::from_young_poisson(4000.0, 0.4), 2);
         let pattern = &problem.assembler.pattern;
@@ -865,9 +1029,10 @@ mod tests {
         };
         let (two, one) = (factor(&mut solver, 2), factor(&mut solver, 1));
         assert!(two.iter().zip(&one).all(|(a, b)| a.to_bits() == b.to_bits()), "one thread and two differ");
-        let Factor::Cholesky32 { symbolic, values, tree, .. } = &solver.factor else {
+        let Factor::Cholesky32 { symbolic, values, tree, l, scale, .. } = &solver.factor else {
             panic!("the single-precision factor is the tree's")
         };
+        let (l, scale) = (l.clone(), scale.clone());
         let plan = &tree.plan;
         assert!(
             plan.sets.iter().all(|s| !s.is_empty()) && !plan.top.is_empty(),
@@ -895,6 +1060,28 @@ mod tests {
         let largest = faer_l.iter().fold(0.0f32, |m, v| m.max(v.abs()));
         let diff = faer_l.iter().zip(&two).fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
         assert!(diff <= 1e-6 * largest, "tree factor {diff:e} from faer's (largest entry {largest:e})");
+        // The solve: faer's supernodal solve with the same factor, bit for bit,
+        // with one thread or two.
+        let n = scale.len();
+        let b: Vec<f64> = (0..n).map(|i| ((i * 7919) % 1000) as f64 / 1000.0 - 0.5).collect();
+        let mut expected: Vec<f32> = b.iter().zip(&scale).map(|(b, s)| (b * s) as f32).collect();
+        let mut stack = MemBuffer::new(symbolic.solve_in_place_scratch::<f32>(1, Par::Seq));
+        LltRef::new(symbolic, &l).solve_in_place_with_conj(
+            Conj::No,
+            MatMut::from_column_major_slice_mut(&mut expected, n, 1),
+            Par::Seq,
+            MemStack::new(&mut stack),
+        );
+        let expected: Vec<f64> = expected.iter().zip(&scale).map(|(x, s)| *x as f64 * s).collect();
+        for threads in [1, 2] {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            let mut x = b.clone();
+            pool.install(|| solver.solve(&mut x)).unwrap();
+            assert!(
+                x.iter().zip(&expected).all(|(a, b)| a.to_bits() == b.to_bits()),
+                "the tree's solve on {threads} thread(s) is not faer's"
+            );
+        }
         // A matrix that is not positive definite fails as faer's does.
         let negated: Vec<f64> = k.iter().map(|v| -v).collect();
         assert!(matches!(solver.factorize(&negated), Err(LinearError::NotPositiveDefinite { .. })));
