@@ -546,11 +546,11 @@ impl TreeLlt {
             })
             .collect();
         let max_cols = (0..ns).map(|s| begin[s + 1] - begin[s]).max().unwrap_or(0);
-        let req = faer::linalg::cholesky::llt::factor::cholesky_in_place_scratch::<f32>(
-            max_cols,
-            Par::Seq,
-            Default::default(),
-        );
+        // The sets' supernodes factorise with `Par::Seq`, the top's with `TOP_PAR`.
+        let scratch = |par| {
+            faer::linalg::cholesky::llt::factor::cholesky_in_place_scratch::<f32>(max_cols, par, Default::default())
+        };
+        let req = scratch(Par::Seq).or(scratch(TOP_PAR));
         let max_pattern = (0..ns).map(|s| pattern_ptr[s + 1] - pattern_ptr[s]).max().unwrap_or(0);
         let work = [0, 1].map(|_| TreeWork {
             local: vec![usize::MAX; n],
@@ -655,7 +655,7 @@ impl TreeLlt {
                     let (c0, d0) = (plan.begin[range.start], plan.defer_ptr[range.start]);
                     for s in range {
                         let tmp = plan.forward(l, s, &mut xp[plan.begin[s] - c0..plan.begin[s + 1] - c0], column);
-                        let pattern = &plan.pattern[plan.pattern_ptr[s]..plan.pattern_ptr[s + 1]];
+                        let pattern = plan.pattern_of(s);
                         let own = plan.own[s];
                         for (&row, &v) in pattern[..own].iter().zip(&tmp[..own]) {
                             xp[row - c0] -= v;
@@ -668,7 +668,7 @@ impl TreeLlt {
             rayon::join(|| forward(x0, d0, &mut w0.column), || forward(x1, d1, &mut w1.column));
         }
         for s in 0..plan.in_top.len() {
-            let pattern = &plan.pattern[plan.pattern_ptr[s]..plan.pattern_ptr[s + 1]];
+            let pattern = plan.pattern_of(s);
             if plan.in_top[s] {
                 let tmp = plan.forward(l, s, &mut x[plan.begin[s]..plan.begin[s + 1]], &mut w0.column);
                 for (&row, &v) in pattern.iter().zip(tmp.iter()) {
@@ -682,8 +682,8 @@ impl TreeLlt {
             }
         }
         for &s in plan.top.iter().rev() {
-            let column = &mut w0.column[..plan.pattern_ptr[s + 1] - plan.pattern_ptr[s]];
-            for (c, &row) in column.iter_mut().zip(&plan.pattern[plan.pattern_ptr[s]..plan.pattern_ptr[s + 1]]) {
+            let column = &mut w0.column[..plan.pattern_of(s).len()];
+            for (c, &row) in column.iter_mut().zip(plan.pattern_of(s)) {
                 *c = x[row];
             }
             plan.backward(l, s, &mut x[plan.begin[s]..plan.begin[s + 1]], column);
@@ -694,7 +694,7 @@ impl TreeLlt {
             for (range, xp) in xs {
                 let c0 = plan.begin[range.start];
                 for s in range.rev() {
-                    let pattern = &plan.pattern[plan.pattern_ptr[s]..plan.pattern_ptr[s + 1]];
+                    let pattern = plan.pattern_of(s);
                     let column = &mut column[..pattern.len()];
                     for (k, (c, &row)) in column.iter_mut().zip(pattern).enumerate() {
                         *c = if k < plan.own[s] { xp[row - c0] } else { frozen[row] };
@@ -709,6 +709,11 @@ impl TreeLlt {
 }
 
 impl TreePlan {
+    /// Supernode `s`'s row pattern (the rows below its columns), increasing.
+    fn pattern_of(&self, s: usize) -> &[usize] {
+        &self.pattern[self.pattern_ptr[s]..self.pattern_ptr[s + 1]]
+    }
+
     /// `buf` cut into the two sets' pieces: supernode range `r`'s piece is
     /// `buf[offsets[r.start]..offsets[r.end]]` (whole subtrees, disjoint).
     fn pieces<'a>(&self, offsets: &[usize], buf: &'a mut [f32]) -> [Vec<(std::ops::Range<usize>, &'a mut [f32])>; 2] {
@@ -752,7 +757,7 @@ impl TreePlan {
     /// rows below it.
     fn block<'a>(&self, l: &'a [f32], s: usize) -> (faer::MatRef<'a, f32>, faer::MatRef<'a, f32>) {
         let nc = self.begin[s + 1] - self.begin[s];
-        let nr = nc + self.pattern_ptr[s + 1] - self.pattern_ptr[s];
+        let nr = nc + self.pattern_of(s).len();
         faer::MatRef::from_column_major_slice(&l[self.val_ptr[s]..self.val_ptr[s + 1]], nr, nc).split_at_row(nc)
     }
 
@@ -775,7 +780,7 @@ impl TreePlan {
         let par = if split.is_some() { TOP_PAR } else { Par::Seq };
         let (s0, s1) = (self.begin[s], self.begin[s + 1]);
         let nc = s1 - s0;
-        let pattern = &self.pattern[self.pattern_ptr[s]..self.pattern_ptr[s + 1]];
+        let pattern = self.pattern_of(s);
         let nr = nc + pattern.len();
         let TreeWork { local, rows, update, stack, .. } = work;
         for (i, &row) in pattern.iter().enumerate() {
@@ -845,9 +850,9 @@ impl TreePlan {
         use faer::linalg::matmul::{matmul, triangular, triangular::BlockStructure};
         use faer::{Accum, MatRef};
         let (s0, s1) = (self.begin[s], self.begin[s + 1]);
-        let nr = s1 - s0 + self.pattern_ptr[s + 1] - self.pattern_ptr[s];
+        let nr = s1 - s0 + self.pattern_of(s).len();
         let dc = self.begin[d + 1] - self.begin[d];
-        let dp = &self.pattern[self.pattern_ptr[d]..self.pattern_ptr[d + 1]];
+        let dp = self.pattern_of(d);
         let (p0, p1) = rows_within(dp, columns.clone());
         if p0 == p1 {
             return;
@@ -1044,6 +1049,7 @@ mod tests {
             plan.top.iter().zip(&plan.cuts).all(|(&s, &cut)| plan.begin[s] < cut && cut < plan.begin[s + 1]),
             "every top supernode's updates are cut in two parts"
         );
+        assert!(*plan.defer_ptr.last().unwrap() > 0, "the forward solve defers products for the top's rows");
         let mut faer_l = vec![0.0f32; symbolic.len_val()];
         let mut stack = MemBuffer::new(symbolic.factorize_numeric_llt_scratch::<f32>(Par::Seq, Default::default()));
         symbolic
