@@ -14,7 +14,8 @@
 //! made. `--elastic` raises the yield stress out of reach (path-independent
 //! limit: any difference between step sizes is then not the plastic flow's).
 //! `--step-tol=T` (with `adaptive`) sizes the steps by the plastic step-error
-//! estimate instead (`SolverSettings::step_tol`).
+//! estimate instead (`SolverSettings::step_tol`); `--first-step=D` starts it with a
+//! step of `D` instead of 1/40 of the way.
 //! `--max-switched=N` lets CG reuse the last factor across up to N switched
 //! contacts (`SolverSettings::krylov_max_switched`; `--step-tol` sets 4),
 //! `--reuse-ratio=R` tries that CG below Newton residual ratio R instead of
@@ -147,7 +148,7 @@ fn main() {
     let t0 = std::time::Instant::now();
     let outcome = if adaptive {
         sim.set_marks(&marks);
-        sim.run(&stop, end / 40.0, |_, _| true)
+        sim.run(&stop, option("--first-step=").unwrap_or(end / 40.0), |_, _| true)
     } else {
         sim.follow_strains(&strains)
     };
