@@ -265,7 +265,7 @@ fn broken_or_foreign_meshes_are_rejected_naming_the_file() {
         assert_eq!(code, 2, "{args:?}");
         assert_eq!(
             stderr.trim(),
-            "error: mesh Medium: neither a shipped mesh (coarse, medium, paper, graded) nor a file",
+            "error: mesh Medium: neither a shipped mesh (coarse, medium, paper, graded, graded-small) nor a file",
             "{args:?}"
         );
     }

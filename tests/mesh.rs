@@ -34,9 +34,13 @@ fn paper_mesh_volume_matches_the_octant_to_1e_5() {
 /// about 16 000 tetrahedra) and all four boundary groups.
 #[test]
 fn shipped_meshes_load_with_all_groups() {
-    for (name, min, max) in
-        [("coarse", 1500, 2500), ("medium", 4500, 7000), ("paper", 15000, 17000), ("graded", 6000, 8000)]
-    {
+    for (name, min, max) in [
+        ("coarse", 1500, 2500),
+        ("medium", 4500, 7000),
+        ("paper", 15000, 17000),
+        ("graded", 6000, 8000),
+        ("graded-small", 4500, 6000),
+    ] {
         let mesh = Mesh::shipped(name, 1.0).unwrap().unwrap();
         assert_eq!(mesh.kind, CellKind::Tet10);
         assert!((min..max).contains(&mesh.n_cells()), "{name}: {} cells", mesh.n_cells());
@@ -53,7 +57,7 @@ fn shipped_meshes_load_with_all_groups() {
 /// each on another edge, half an edge length or more from that edge's midpoint.
 #[test]
 fn tet10_node_permutation_matches_the_geometry() {
-    for name in ["coarse", "medium", "paper", "graded"] {
+    for name in triaxfem::mesh::shipped_names() {
         let mesh = Mesh::shipped(name, 1.0).unwrap().unwrap();
         for c in 0..mesh.n_cells() {
             let cell = mesh.cell(c);
@@ -372,7 +376,7 @@ fn rejects_a_radius_out_of_range_without_panicking() {
 
 /// Requirement: the pole-graded meshes (`meshes/octant.py --graded`, built from
 /// the permuted fundamental domain like the uniform ones: the shipped `graded` and
-/// `meshes/octant-graded-small.msh`) map onto themselves under every permutation
+/// `graded-small`) map onto themselves under every permutation
 /// of the axes, node for node and cell for cell, so a hydrostatic run on them
 /// solves the sixth of the system the mirror symmetry allows; and their curved
 /// isoparametric cells fill the octant's volume π/6 to 1e-5.
@@ -380,8 +384,8 @@ fn rejects_a_radius_out_of_range_without_panicking() {
 fn the_graded_meshes_are_exactly_symmetric_and_fill_the_octant() {
     use triaxfem::config::MaterialParams;
     use triaxfem::solver::stepper::{Simulation, SolverSettings};
-    let small = meshes_dir().join("octant-graded-small.msh");
-    for mesh in [Mesh::shipped("graded", 1.0).unwrap().unwrap(), Mesh::load(&small, 1.0).unwrap()] {
+    for name in ["graded", "graded-small"] {
+        let mesh = Mesh::shipped(name, 1.0).unwrap().unwrap();
         let exact = std::f64::consts::PI / 6.0;
         assert!((mesh.volume() - exact).abs() < 1e-5 * exact, "{}: volume {}", mesh.source.display(), mesh.volume());
         let material = MaterialParams::preset("ca").unwrap().model();

@@ -28,8 +28,8 @@ pub struct RunArgs {
     pub ratio: Option<String>,
     #[command(flatten)]
     pub material: MaterialArgs,
-    /// Mesh: coarse | medium | paper | graded (shipped, embedded) or a path to a MSH 4.1 file
-    /// of the unit octant.
+    /// Mesh: coarse | medium | paper | graded | graded-small (shipped, embedded) or a path to
+    /// a MSH 4.1 file of the unit octant.
     #[arg(long, default_value = triaxfem::mesh::DEFAULT_MESH)]
     pub mesh: String,
     /// Stop when the relative density D = V_p / V_c reaches this value.
@@ -382,8 +382,8 @@ pub enum ElementArg {
 pub enum Command {
     /// Print the size and quality figures of a mesh (a shipped name or a .msh path).
     Mesh {
-        /// coarse | medium | paper | graded | PATH
-        #[arg(default_value = "medium")]
+        /// coarse | medium | paper | graded | graded-small | PATH
+        #[arg(default_value = triaxfem::mesh::DEFAULT_MESH)]
         mesh: String,
     },
     /// Time one symbolic and one numeric factorisation of the elastic stiffness on

@@ -488,18 +488,24 @@ pub fn shipped_names() -> Vec<&'static str> {
 
 /// The shipped meshes, by name, embedded in the binary so that a run needs no files
 /// beside it. `meshes/octant.py` regenerates them (see `meshes/README.md`).
-pub const SHIPPED: [(&str, &[u8]); 4] = [
+pub const SHIPPED: [(&str, &[u8]); 5] = [
     ("coarse", include_bytes!("../../meshes/octant-coarse.msh")),
     ("medium", include_bytes!("../../meshes/octant-medium.msh")),
     ("paper", include_bytes!("../../meshes/octant-paper.msh")),
     ("graded", include_bytes!("../../meshes/octant-graded.msh")),
+    ("graded-small", include_bytes!("../../meshes/octant-graded-small.msh")),
 ];
 
-/// The default mesh of a run.
+/// The default mesh of a run: `medium` (uniform R/12, 27 705 DOFs). `graded-small`
+/// (graded toward the three contact poles, 25 164 DOFs) is faster and closer to a
+/// finer mesh at ε = 0.05 but about 1 % low at D = 0.95, where `medium` is within
+/// 0.35 % on average; neither is within 1 % everywhere (docs/verification.md,
+/// "Mesh accuracy", the nine Paper III ratios).
 pub const DEFAULT_MESH: &str = "medium";
 
 impl Mesh {
-    /// A shipped mesh by name (`coarse`, `medium`, `paper`, `graded`), scaled to `radius`.
+    /// A shipped mesh by name (`coarse`, `medium`, `paper`, `graded`, `graded-small`),
+    /// scaled to `radius`.
     pub fn shipped(name: &str, radius: f64) -> Option<Result<Mesh, MeshError>> {
         let (_, bytes) = SHIPPED.iter().find(|(n, _)| *n == name)?;
         let path = PathBuf::from(format!("meshes/octant-{name}.msh"));
