@@ -50,6 +50,26 @@ fn shipped_meshes_load_with_all_groups() {
     }
 }
 
+/// Requirement: the shipped meshes are the files the references and studies were
+/// made on (`reference/fenicsx/`, `reference/mesh-convergence/`,
+/// `reference/step-convergence/`, the regression fixtures): a regenerated or edited
+/// mesh moves every force, so it must come with new references. The FNV-1a hashes
+/// of the embedded bytes, as `summary.json` records them (`mesh.fnv1a64`).
+#[test]
+fn the_shipped_meshes_are_the_ones_the_references_were_made_on() {
+    let hashes = [
+        ("coarse", "776b313a35c5180b"),
+        ("medium", "0d2a34c90e780fe5"),
+        ("paper", "2826c8cc2729d9db"),
+        ("graded", "1c8f3c3a18d547bd"),
+        ("graded-small", "e674efd24f2c53a8"),
+    ];
+    assert_eq!(hashes.map(|(name, _)| name).to_vec(), triaxfem::mesh::shipped_names(), "every shipped mesh");
+    for (name, hash) in hashes {
+        assert_eq!(Mesh::shipped(name, 1.0).unwrap().unwrap().hash, hash, "{name}");
+    }
+}
+
 /// Requirement: the gmsh → internal Tet10 permutation is right: in every cell of every
 /// shipped mesh each mid-edge node `4 + k` lies next to the midpoint of its edge
 /// `TET10_EDGES[k]` (within a tenth of the edge length: curved edges bow out by
