@@ -30,17 +30,23 @@ fn paper_mesh_volume_matches_the_octant_to_1e_5() {
     }
 }
 
+/// Every shipped mesh: its name, the range its cell count is announced in, and the
+/// FNV-1a hash of its bytes (`summary.json`'s `mesh.fnv1a64`) when the references
+/// were made. One table, so that a mesh added to `SHIPPED` is missing from both
+/// tests below or from neither, and the second says which.
+const SHIPPED_MESHES: [(&str, usize, usize, &str); 5] = [
+    ("coarse", 1500, 2500, "776b313a35c5180b"),
+    ("medium", 4500, 7000, "0d2a34c90e780fe5"),
+    ("paper", 15000, 17000, "2826c8cc2729d9db"),
+    ("graded", 6000, 8000, "1c8f3c3a18d547bd"),
+    ("graded-small", 4500, 6000, "e674efd24f2c53a8"),
+];
+
 /// Requirement: the shipped meshes are Tet10 with the announced sizes (Paper III used
 /// about 16 000 tetrahedra) and all four boundary groups.
 #[test]
 fn shipped_meshes_load_with_all_groups() {
-    for (name, min, max) in [
-        ("coarse", 1500, 2500),
-        ("medium", 4500, 7000),
-        ("paper", 15000, 17000),
-        ("graded", 6000, 8000),
-        ("graded-small", 4500, 6000),
-    ] {
+    for (name, min, max, _) in SHIPPED_MESHES {
         let mesh = Mesh::shipped(name, 1.0).unwrap().unwrap();
         assert_eq!(mesh.kind, CellKind::Tet10);
         assert!((min..max).contains(&mesh.n_cells()), "{name}: {} cells", mesh.n_cells());
@@ -53,19 +59,12 @@ fn shipped_meshes_load_with_all_groups() {
 /// Requirement: the shipped meshes are the files the references and studies were
 /// made on (`reference/fenicsx/`, `reference/mesh-convergence/`,
 /// `reference/step-convergence/`, the regression fixtures): a regenerated or edited
-/// mesh moves every force, so it must come with new references. The FNV-1a hashes
-/// of the embedded bytes, as `summary.json` records them (`mesh.fnv1a64`).
+/// mesh moves every force, so it must come with new references.
 #[test]
 fn the_shipped_meshes_are_the_ones_the_references_were_made_on() {
-    let hashes = [
-        ("coarse", "776b313a35c5180b"),
-        ("medium", "0d2a34c90e780fe5"),
-        ("paper", "2826c8cc2729d9db"),
-        ("graded", "1c8f3c3a18d547bd"),
-        ("graded-small", "e674efd24f2c53a8"),
-    ];
-    assert_eq!(hashes.map(|(name, _)| name).to_vec(), triaxfem::mesh::shipped_names(), "every shipped mesh");
-    for (name, hash) in hashes {
+    let names: Vec<&str> = SHIPPED_MESHES.iter().map(|m| m.0).collect();
+    assert_eq!(names, triaxfem::mesh::shipped_names(), "every shipped mesh is in the table");
+    for (name, _, _, hash) in SHIPPED_MESHES {
         assert_eq!(Mesh::shipped(name, 1.0).unwrap().unwrap().hash, hash, "{name}");
     }
 }

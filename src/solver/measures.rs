@@ -346,7 +346,8 @@ impl<M: Material> Simulation<'_, M> {
         let strain = disp.map(|d| d / r);
         let delta = disp.map(|d| 2.0 * d);
         let force = summary.whole_particle_force();
-        // A quarter of each axis plane's contact is the octant's, as of its force.
+        // The octant holds a quarter of each axis plane's contact: of its area as
+        // of its force.
         let area = [0, 1, 2].map(|i| 4.0 * summary.plane_area[i]);
         let mean_pressure = [0, 1, 2].map(|i| if area[i] > 0.0 { 4.0 * summary.plane_force[i] / area[i] } else { 0.0 });
         let side = delta.map(|d| 2.0 * r - d);
