@@ -37,6 +37,18 @@ use triaxfem::contact::FaceRule;
 use triaxfem::solver::settings::LineSearch;
 use triaxfem::solver::stepper::{Outcome, Simulation, SolverSettings, StopCriteria};
 
+/// The value of `result`, or a one-line error naming `what` (nothing more where
+/// the error names its culprit itself: `what` empty) and exit code 2.
+fn or_exit<T, E: std::fmt::Display>(result: Result<T, E>, what: &str) -> T {
+    result.unwrap_or_else(|e| {
+        match what {
+            "" => eprintln!("step_study: {e}"),
+            _ => eprintln!("step_study: {what}: {e}"),
+        }
+        std::process::exit(2)
+    })
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let flag = |name: &str| args.iter().any(|a| a == name);
@@ -52,23 +64,24 @@ fn main() {
     let value = |name: &str| args.iter().find_map(|a| a.strip_prefix(name));
     // Newton tolerances, `--residual-tol=T` and `--increment-tol=T` (the tolerance
     // study: tightening them must not move a force).
-    let option = |name: &str| value(name).map(|v| v.parse::<f64>().expect("a number"));
+    let option = |name: &str| value(name).map(|v| or_exit(v.parse::<f64>(), &format!("{name}{v}: a number")));
     // A count option (`--max-switched=N`, `--cg-max=N`): a non-negative integer,
     // not a number cast to one.
-    let count =
-        |name: &str, default: usize| value(name).map_or(default, |v| v.parse().expect("a non-negative integer"));
+    let count = |name: &str, default: usize| {
+        value(name).map_or(default, |v| or_exit(v.parse(), &format!("{name}{v}: a non-negative integer")))
+    };
     let (residual_tol, increment_tol) = (option("--residual-tol="), option("--increment-tol="));
     let max_step = option("--max-step=");
     let preset = value("--material=").unwrap_or("ca").to_string();
     let contact_points = value("--contact-points=").map(str::to_string);
     let args_line_search = value("--line-search=").map(str::to_string);
     let args: Vec<&String> = args.iter().filter(|a| !a.starts_with("--")).collect();
-    let late: Option<f64> = args.get(3).map(|d| d.parse().expect("a step DELTA_LATE"));
-    let late_from: f64 = args.get(4).map_or(0.15, |d| d.parse().expect("a strain FROM"));
-    let ratio: LoadRatio = ratio.parse().expect("a ratio a:b:c");
+    let late: Option<f64> = args.get(3).map(|d| or_exit(d.parse(), &format!("DELTA_LATE {d}: a step")));
+    let late_from: f64 = args.get(4).map_or(0.15, |d| or_exit(d.parse(), &format!("FROM {d}: a strain")));
+    let ratio: LoadRatio = or_exit(ratio.parse(), "");
     let adaptive = delta == "adaptive";
-    let mesh = triaxfem::run::load_mesh(mesh, 1.0).expect("a valid mesh (a shipped name or a MSH path)");
-    let mut params = MaterialParams::preset(&preset).expect("a material preset (ca, ptfe, ca-paper1)");
+    let mesh = or_exit(triaxfem::run::load_mesh(mesh, 1.0), "");
+    let mut params = or_exit(MaterialParams::preset(&preset), &format!("--material={preset}"));
     if elastic {
         // Yield far above any stress of the run: the hyperelastic limit, whose
         // converged solution does not depend on the load path.
@@ -128,7 +141,7 @@ fn main() {
             std::process::exit(2);
         }
     };
-    let mut sim = Simulation::new(&mesh, material, ratio, false, settings).expect("symbolic analysis");
+    let mut sim = or_exit(Simulation::new(&mesh, material, ratio, false, settings), "setting up the simulation");
     let stop = StopCriteria { relative_density: Some(0.95), ..StopCriteria::end_of_path(usize::MAX) };
     let (end, _) = sim.target_strain(&stop);
     let until = option("--until=");
@@ -138,7 +151,8 @@ fn main() {
     marks.push(end);
     let mut strains = Vec::new();
     let mut from = 0.0;
-    let delta: f64 = if adaptive { 1.0 } else { delta.parse().expect("a step DELTA") };
+    let delta: f64 =
+        if adaptive { 1.0 } else { or_exit(delta.parse(), &format!("DELTA {delta}: a step or `adaptive`")) };
     for &m in &marks {
         let d = if m > late_from + 1e-12 { late.unwrap_or(delta) } else { delta };
         let n = ((m - from) / d).ceil().max(1.0) as usize;
