@@ -37,16 +37,16 @@ use triaxfem::contact::FaceRule;
 use triaxfem::solver::settings::LineSearch;
 use triaxfem::solver::stepper::{Outcome, Simulation, SolverSettings, StopCriteria};
 
-/// The value of `result`, or a one-line error naming `what` (nothing more where
-/// the error names its culprit itself: `what` empty) and exit code 2.
+/// End with the one-line error `message` and exit code 2: every bad input of
+/// the study ends here.
+fn fail(message: impl std::fmt::Display) -> ! {
+    eprintln!("{message}");
+    std::process::exit(2)
+}
+
+/// The value of `result`, or [`fail`] with `step_study: what: error`.
 fn or_exit<T, E: std::fmt::Display>(result: Result<T, E>, what: &str) -> T {
-    result.unwrap_or_else(|e| {
-        match what {
-            "" => eprintln!("step_study: {e}"),
-            _ => eprintln!("step_study: {what}: {e}"),
-        }
-        std::process::exit(2)
-    })
+    result.unwrap_or_else(|e| fail(format!("step_study: {what}: {e}")))
 }
 
 fn main() {
@@ -55,10 +55,7 @@ fn main() {
     let (elastic, double) = (flag("--elastic"), flag("--double"));
     let (ratio, mesh, delta) = match args.as_slice() {
         [r, m, d, ..] => (r, m, d),
-        _ => {
-            eprintln!("usage: step_study RATIO MESH|PATH DELTA [DELTA_LATE [FROM]]");
-            std::process::exit(2);
-        }
+        _ => fail("usage: step_study RATIO MESH|PATH DELTA [DELTA_LATE [FROM]]"),
     };
     // The text of an option `NAME=value`.
     let value = |name: &str| args.iter().find_map(|a| a.strip_prefix(name));
@@ -78,9 +75,9 @@ fn main() {
     let args: Vec<&String> = args.iter().filter(|a| !a.starts_with("--")).collect();
     let late: Option<f64> = args.get(3).map(|d| or_exit(d.parse(), &format!("DELTA_LATE {d}: a step")));
     let late_from: f64 = args.get(4).map_or(0.15, |d| or_exit(d.parse(), &format!("FROM {d}: a strain")));
-    let ratio: LoadRatio = or_exit(ratio.parse(), "");
+    let ratio: LoadRatio = ratio.parse().unwrap_or_else(|e| fail(format!("step_study: {e}")));
     let adaptive = delta == "adaptive";
-    let mesh = or_exit(triaxfem::run::load_mesh(mesh, 1.0), "");
+    let mesh = triaxfem::run::load_mesh(mesh, 1.0).unwrap_or_else(|e| fail(format!("step_study: {e}")));
     let mut params = or_exit(MaterialParams::preset(&preset), &format!("--material={preset}"));
     if elastic {
         // Yield far above any stress of the run: the hyperelastic limit, whose
@@ -100,10 +97,7 @@ fn main() {
         contact_rule: match contact_points.as_deref().map(|n| n.parse().ok().and_then(FaceRule::with_points)) {
             None => FaceRule::Three,
             Some(Some(rule)) => rule,
-            Some(None) => {
-                eprintln!("--contact-points={}: 3 or 6", contact_points.unwrap_or_default());
-                std::process::exit(2);
-            }
+            Some(None) => fail(format!("--contact-points={}: 3 or 6", contact_points.unwrap_or_default())),
         },
         ..defaults
     };
@@ -136,10 +130,7 @@ fn main() {
         None => settings,
         Some("residual") => SolverSettings { line_search: LineSearch::Residual, ..settings },
         Some("energy") => SolverSettings { line_search: LineSearch::Energy, ..settings },
-        Some(other) => {
-            eprintln!("--line-search={other}: residual or energy");
-            std::process::exit(2);
-        }
+        Some(other) => fail(format!("--line-search={other}: residual or energy")),
     };
     let mut sim = or_exit(Simulation::new(&mesh, material, ratio, false, settings), "setting up the simulation");
     let stop = StopCriteria { relative_density: Some(0.95), ..StopCriteria::end_of_path(usize::MAX) };
