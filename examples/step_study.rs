@@ -27,7 +27,9 @@
 //! moves those forces by about 1e-10), `--contact-points=6` places six contact
 //! points on each curved face instead of three (`contact::FaceRule`),
 //! `--line-search=residual|energy` sets Newton's line search
-//! (`solver::settings::LineSearch`), and the phase times are printed at the end.
+//! (`solver::settings::LineSearch`), `--substeps=N` integrates the flow in N
+//! return-map sub-steps where a point flows (`SolverSettings::substeps`), and
+//! the phase times are printed at the end.
 //!
 //! Prints `strain,fx,fy,fz,steps_since_last` (whole-particle forces, N) at each
 //! study strain, then the step count and counters on standard error.
@@ -98,6 +100,10 @@ fn main() {
             None => FaceRule::Three,
             Some(Some(rule)) => rule,
             Some(None) => fail(format!("--contact-points={}: 3 or 6", contact_points.unwrap_or_default())),
+        },
+        substeps: match count("--substeps=", 1) {
+            n @ 1..=triaxfem::run::MAX_SUBSTEPS => n,
+            n => fail(format!("step_study: --substeps={n}: 1 to {}", triaxfem::run::MAX_SUBSTEPS)),
         },
         ..defaults
     };

@@ -92,7 +92,19 @@ pub struct RunConfig {
     /// recorded before the option had three).
     #[serde(default)]
     pub contact_rule: FaceRule,
+    /// Sub-steps of the return map where a point flows (`--substeps`; 1, the
+    /// default and what runs recorded before the option did: backward Euler
+    /// over the whole step; `SolverSettings::substeps`).
+    #[serde(default = "one_substep")]
+    pub substeps: usize,
 }
+
+fn one_substep() -> usize {
+    1
+}
+
+/// The most return-map sub-steps a run takes (`--substeps`).
+pub const MAX_SUBSTEPS: usize = 64;
 
 fn double_precision() -> Method {
     Method::Cholesky
@@ -195,6 +207,7 @@ impl RunConfig {
             packing: Packing::Sc,
             symmetry: SolverSettings::default().symmetry,
             contact_rule: FaceRule::Three,
+            substeps: 1,
         }
     }
 
@@ -265,6 +278,13 @@ impl RunConfig {
                 name: "max-step",
                 value: fmt_num(self.max_step),
                 why: "must be in [1e-6, 0.1] (dominant strain)",
+            });
+        }
+        if !(1..=MAX_SUBSTEPS).contains(&self.substeps) {
+            return Err(InputError::Option {
+                name: "substeps",
+                value: self.substeps.to_string(),
+                why: "must be in 1..=64 (1: backward Euler over the whole step)",
             });
         }
         if let Some(tol) = self.step_tol {
@@ -444,6 +464,7 @@ pub fn execute_from(
         symmetry: config.symmetry,
         fresh_factor_every: config.checkpoint_every,
         contact_rule: config.contact_rule,
+        substeps: config.substeps,
         ..Default::default()
     };
     let settings = match config.step_tol {
@@ -582,6 +603,7 @@ pub fn inputs_json(config: &RunConfig) -> serde_json::Value {
         "packing": config.packing,
         "symmetry": config.symmetry,
         "contact_rule": config.contact_rule,
+        "substeps": config.substeps,
     })
 }
 

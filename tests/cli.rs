@@ -145,6 +145,13 @@ fn bad_numeric_options_are_rejected() {
             false,
         );
     }
+    for bad in ["0", "65"] {
+        rejects(
+            &["--ratio", "5:5:2", "--substeps", bad],
+            &format!("invalid option --substeps {bad}: must be in 1..=64 (1: backward Euler over the whole step)"),
+            false,
+        );
+    }
     // Error-controlled steps are the default; `off` turns them off, any other
     // text is rejected naming the choices.
     rejects(

@@ -99,8 +99,7 @@ fn the_avx2_kernel_gives_the_portable_kernels_results_to_the_bit() {
                     .collect();
                 for tangent in [true, false] {
                     let run = |isa: Isa| {
-                        let mut pts =
-                            vec![MaterialPoint { committed, trial: committed, output: Default::default() }; nq];
+                        let mut pts = vec![MaterialPoint { committed, trial: committed, ..Default::default() }; nq];
                         let mut local = Local::new(n);
                         let ran = cell_kernel(&CellModel { isa, ..model }, c, &ue, &mut pts, &mut local, tangent);
                         // The kernel asked for is the one that ran, where the processor
@@ -146,7 +145,7 @@ fn tangent_checked_against_finite_differences<M: triaxfem::material::Material>(
     let npe = 10;
     let n = 3 * npe;
     let ue: Vec<f64> = (0..n).map(|d| 0.02 * (((d * 37 + c) % 17) as f64 / 17.0 - 0.5)).collect();
-    let mut pts = vec![MaterialPoint { committed: st, trial: st, output: Default::default() }; model.geometry.n_quad()];
+    let mut pts = vec![MaterialPoint { committed: st, trial: st, ..Default::default() }; model.geometry.n_quad()];
     // The kernel must write every stiffness entry (the assembler does not zero
     // the buffer): any entry left unwritten stays NaN and fails the comparison.
     let mut local = Local::new(n);

@@ -159,6 +159,25 @@ fn error_controlled_steps_at_three_hundredths_keep_the_error_the_study_measured(
     );
 }
 
+/// Requirement (issue 16, step accuracy): four return-map sub-steps where a
+/// point flows (`--substeps 4`) cut the step error at the default tolerance.
+/// With `--step-tol 0.03`, every force on 5:5:5 to D = 0.95 stays within the
+/// error the study measured for that setting (at most 0.57 %, at D = 0.95;
+/// docs/verification.md, "Sub-stepping with the whole step's tangent"), with
+/// the reference's own 0.15 % added: 0.72 %, which backward Euler at the same
+/// tolerance (1.39 %, the test above) fails. The sub-stepped update keeps
+/// backward Euler's tangent, so the steps stay about the same (113 against
+/// 107) and Newton needs at most a third more iterations (measured 493
+/// against 375).
+#[test]
+fn four_return_map_substeps_cut_the_step_error_of_the_default_tolerance() {
+    let settings = SolverSettings { substeps: 4, ..SolverSettings::default().error_controlled(0.03) };
+    let study = study_with("5:5:5", settings, 1.0);
+    assert!(study.worst <= 0.0057 + 0.0015, "largest force error {:.3} %", 100.0 * study.worst);
+    eprintln!("Newton iterations: {}", study.newton_iterations);
+    assert!(study.newton_iterations <= 375 * 4 / 3, "{} Newton iterations", study.newton_iterations);
+}
+
 /// Requirement: a run with error-controlled steps resumes from its checkpoint
 /// (through the file format, which carries the flow directions the next step's
 /// estimate starts from) to the same history, bit for bit, as a run that never
@@ -168,8 +187,24 @@ fn error_controlled_steps_at_three_hundredths_keep_the_error_the_study_measured(
 /// starts from a fresh factorisation in both runs.
 #[test]
 fn an_error_controlled_run_resumes_bit_identically_from_its_checkpoint() {
+    resumes_bit_identically(SolverSettings::default());
+}
+
+/// Requirement: a run with return-map sub-steps resumes bit for bit too. A
+/// checkpoint does not carry the points' committed deformation gradients (the
+/// start of each sub-step chord); `Simulation::restore` rebuilds them from the
+/// committed displacements with the element kernel, so they have the bits the
+/// uninterrupted run had (without the rebuild the histories differ: checked).
+#[test]
+fn a_sub_stepped_run_resumes_bit_identically_from_its_checkpoint() {
+    resumes_bit_identically(SolverSettings { substeps: 4, ..Default::default() });
+}
+
+/// The resume check of the two tests above, with the error-controlled steps
+/// of `--step-tol 0.008` on top of `base`.
+fn resumes_bit_identically(base: SolverSettings) {
     let mesh = Mesh::shipped("coarse", 1.0).unwrap().unwrap();
-    let settings = SolverSettings { threads: 2, fresh_factor_every: 4, ..Default::default() }.error_controlled(0.008);
+    let settings = SolverSettings { threads: 2, fresh_factor_every: 4, ..base }.error_controlled(0.008);
     assert!(settings.carry_factor, "the factor is carried across steps");
     let fresh = || {
         let material = MaterialParams::preset("ca").unwrap().model();

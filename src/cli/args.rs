@@ -140,6 +140,15 @@ pub struct RunArgs {
     /// comes out lower; docs/verification.md, "Mesh accuracy").
     #[arg(long, value_enum, default_value = "3")]
     pub contact_points: ContactPointsArg,
+    /// Sub-steps of the return map where a point flows: the plastic flow of a
+    /// load step is integrated in N backward-Euler steps along the step's
+    /// strain chord, which follows the flow direction as it turns within the
+    /// step. 4 cuts the step error of the default tolerance two to three times
+    /// (5:5:2 within 0.5 % of the step-converged curve) for about 1.5 × the run
+    /// time (docs/verification.md, "Sub-stepping with the whole step's
+    /// tangent"). 1: backward Euler over the whole step.
+    #[arg(long, default_value_t = 1)]
+    pub substeps: usize,
 }
 
 #[derive(clap::Args, Debug)]

@@ -48,12 +48,71 @@ pub struct PointOutput {
 }
 
 /// One material point's buffers: committed state (read), trial state and output
-/// (written), for a material with point state `S`.
-#[derive(Debug, Clone, Copy, Default)]
+/// (written), for a material with point state `S`; and the point's deformation
+/// gradient (`F̄` for mean dilatation) at the committed state and at the last
+/// update, the chord's ends of the return map's sub-steps
+/// ([`CellModel::substeps`]; written only with more than one sub-step, so that
+/// backward Euler's assembly does not store them).
+#[derive(Debug, Clone, Copy)]
 pub struct MaterialPoint<S = J2State> {
     pub committed: S,
     pub trial: S,
     pub output: PointOutput,
+    pub f_committed: Matrix3<f64>,
+    pub f_trial: Matrix3<f64>,
+}
+
+impl<S: Default> Default for MaterialPoint<S> {
+    fn default() -> Self {
+        MaterialPoint {
+            committed: S::default(),
+            trial: S::default(),
+            output: PointOutput::default(),
+            f_committed: Matrix3::identity(),
+            f_trial: Matrix3::identity(),
+        }
+    }
+}
+
+/// The material update of `point` to the deformation gradient `f`, with `n`
+/// sub-steps of the return map where the step is plastic.
+///
+/// Backward Euler over the whole step takes the flow direction at its end;
+/// its error is of first order in the step (docs/verification.md, "Step
+/// accuracy"). With `n > 1`, where the single update is plastic, the state and
+/// stress come from `n` backward-Euler updates along the chord
+/// `F_i = F_c + (i/n)(f − F_c)` from the committed gradient `F_c`, each from
+/// the state of the one before, which follows the flow direction as it turns
+/// within the step. The tangent stays that of the single update: consistent
+/// for backward Euler over the step, symmetric, and close to the sub-stepped
+/// update's derivative (the last sub-step's own tangent ignores that the
+/// earlier sub-steps' flow depends on `f`, and costs Newton far more
+/// iterations). Where the single update is elastic, so is every sub-step and
+/// the result is the same, so the residual has no jump where a point starts
+/// to flow. Inlined into the kernel, so that backward Euler's path is the
+/// single update it was before the sub-steps (no copy of the response).
+#[inline(always)]
+pub fn update_point<M: Material>(
+    material: &M,
+    f: &Matrix3<f64>,
+    point: &MaterialPoint<M::State>,
+    want_tangent: bool,
+    n: usize,
+) -> Result<crate::material::Response<M::State>, MaterialFailure> {
+    let whole = material.update(f, &point.committed, want_tangent)?;
+    if n <= 1 || !whole.plastic {
+        return Ok(whole);
+    }
+    let fc = point.f_committed;
+    let mut state = point.committed;
+    let mut last = whole;
+    for i in 1..=n {
+        let fi = fc + (f - fc) * (i as f64 / n as f64);
+        last = material.update(&fi, &state, false)?;
+        state = last.state;
+    }
+    last.tangent = whole.tangent;
+    Ok(last)
 }
 
 #[inline(always)]
@@ -86,13 +145,16 @@ pub struct CellModel<'a, M = J2Hencky> {
     pub element: Element,
     /// The instruction set the kernel runs ([`Isa::best`] from [`CellModel::new`]).
     pub isa: Isa,
+    /// Sub-steps of the return map where a point flows ([`update_point`]; 1:
+    /// backward Euler over the whole step).
+    pub substeps: usize,
 }
 
 impl<'a, M> CellModel<'a, M> {
     /// The model of `element` cells of `geometry` and `material`, run on the
     /// fastest instruction set this processor has.
     pub fn new(geometry: &'a Geometry, material: &'a M, element: Element) -> Self {
-        CellModel { geometry, material, element, isa: Isa::best() }
+        CellModel { geometry, material, element, isa: Isa::best(), substeps: 1 }
     }
 }
 
@@ -246,7 +308,10 @@ fn cell_kernel_body<M: Material>(call: KernelCall<'_, '_, M>) -> Result<(), Mate
                 local.stiffness.fill(0.0);
             }
             for q in 0..nq {
-                let r = material.update(&f[q], &points[q].committed, want_tangent)?;
+                let r = update_point(material, &f[q], &points[q], want_tangent, model.substeps)?;
+                if model.substeps > 1 {
+                    points[q].f_trial = f[q];
+                }
                 points[q].trial = r.state;
                 points[q].output = PointOutput { cauchy: r.kirchhoff / jac[q], j: jac[q] };
                 let g = geo.grads(c, q);
@@ -287,7 +352,10 @@ fn cell_kernel_body<M: Material>(call: KernelCall<'_, '_, M>) -> Result<(), Mate
             for q in 0..nq {
                 alpha[q] = (theta / jac[q]).cbrt();
                 fbar[q] = f[q] * alpha[q];
-                let r = material.update(&fbar[q], &points[q].committed, want_tangent)?;
+                let r = update_point(material, &fbar[q], &points[q], want_tangent, model.substeps)?;
+                if model.substeps > 1 {
+                    points[q].f_trial = fbar[q];
+                }
                 points[q].trial = r.state;
                 points[q].output = PointOutput { cauchy: r.kirchhoff / theta, j: theta };
                 pbar[q] = r.first_piola;

@@ -128,10 +128,11 @@ fn mirror_points<M: Material>(points: &mut [MaterialPoint<M::State>], cells: &Ce
         let Some((rep, g)) = *source else { continue };
         let p = &group[g];
         for q in 0..nq {
-            let from = points[rep * nq + cells.point_of[c * nq + q]];
+            let from = &points[rep * nq + cells.point_of[c * nq + q]];
+            let (trial, output) = (M::mirror_state(&from.trial, p), from.output);
             let to = &mut points[c * nq + q];
-            to.trial = M::mirror_state(&from.trial, p);
-            to.output = PointOutput { cauchy: permute_tensor(&from.output.cauchy, p), j: from.output.j };
+            to.trial = trial;
+            to.output = PointOutput { cauchy: permute_tensor(&output.cauchy, p), j: output.j };
         }
     }
 }
@@ -205,6 +206,7 @@ impl<M: Material> Simulation<'_, M> {
             material: &self.material,
             element: self.settings.element,
             isa: self.isa,
+            substeps: self.settings.substeps,
         };
         let asm = &self.assembler;
         let npe = self.mesh.kind.nodes();

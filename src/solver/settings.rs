@@ -17,6 +17,10 @@ pub struct SolverSettings {
     pub penalty_factor: f64,
     /// The contact points of each curved face (`--contact-points`).
     pub contact_rule: FaceRule,
+    /// Sub-steps of the return map where a point flows (`--substeps`; 1:
+    /// backward Euler over the whole step). See
+    /// [`crate::solver::finite::update_point`].
+    pub substeps: usize,
     /// Largest admissible penetration after the Uzawa loop, relative to R.
     pub penetration_tol: f64,
     pub residual_tol: f64,
@@ -190,6 +194,7 @@ impl Default for SolverSettings {
             quadrature_degree: 2,
             penalty_factor: 3e3,
             contact_rule: FaceRule::Three,
+            substeps: 1,
             penetration_tol: 5e-5,
             residual_tol: 1e-7,
             increment_tol: 1e-6,

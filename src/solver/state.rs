@@ -50,6 +50,7 @@ impl<S: Copy + Default> RunState<S> {
         self.path_parameter = s;
         for p in &mut self.points {
             p.committed = p.trial;
+            p.f_committed = p.f_trial;
         }
     }
 

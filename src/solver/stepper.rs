@@ -807,6 +807,25 @@ impl<'m, M: Material> Simulation<'m, M> {
         self.step_size = (c.step_size > 0.0).then_some(c.step_size);
         self.last_increment = c.last_increment;
         self.leg = c.leg;
+        if self.settings.substeps > 1 {
+            self.rebuild_committed_gradients().map_err(|e| format!("the committed state does not assemble: {e}"))?;
+        }
+        Ok(())
+    }
+
+    /// Every point's committed deformation gradient, the start of its
+    /// sub-steps' chord, which a checkpoint does not carry: the kernel's own
+    /// gradient at the committed displacements, so the same bits as the run
+    /// that wrote the checkpoint had. One residual assembly of every cell;
+    /// the trial states it writes are put back to the committed ones.
+    fn rebuild_committed_gradients(&mut self) -> Result<(), StepFailure> {
+        let planes = self.planes(self.state.path_parameter);
+        let u = self.state.u.clone();
+        self.assemble_cells(&u, &planes, false, true)?;
+        for p in &mut self.state.points {
+            p.f_committed = p.f_trial;
+            p.trial = p.committed;
+        }
         Ok(())
     }
 
@@ -875,7 +894,12 @@ mod tests {
     /// A converged point: stress `cauchy`, plastic strain `from` → `to`.
     fn point(cauchy: Matrix3<f64>, from: f64, to: f64) -> MaterialPoint {
         let state = |eqps| J2State { eqps, ..Default::default() };
-        MaterialPoint { committed: state(from), trial: state(to), output: PointOutput { cauchy, j: 1.0 } }
+        MaterialPoint {
+            committed: state(from),
+            trial: state(to),
+            output: PointOutput { cauchy, j: 1.0 },
+            ..Default::default()
+        }
     }
 
     /// Requirement: the step-error estimate is zero for a radial (proportional)

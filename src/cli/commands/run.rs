@@ -83,6 +83,7 @@ pub fn build_config(
         packing,
         symmetry: a.symmetry.on(),
         contact_rule: a.contact_points.rule(),
+        substeps: a.substeps,
     };
     config.validate().map_err(|e| e.to_string())?;
     Ok(config)
