@@ -101,10 +101,7 @@ fn main() {
             Some(Some(rule)) => rule,
             Some(None) => fail(format!("--contact-points={}: 3 or 6", contact_points.unwrap_or_default())),
         },
-        substeps: match count("--substeps=", 1) {
-            n @ 1..=triaxfem::run::MAX_SUBSTEPS => n,
-            n => fail(format!("step_study: --substeps={n}: 1 to {}", triaxfem::run::MAX_SUBSTEPS)),
-        },
+        substeps: or_exit(triaxfem::run::check_substeps(count("--substeps=", 1)), "--substeps"),
         ..defaults
     };
     // Error-controlled steps come with their own Newton tolerances (as in a run);

@@ -105,6 +105,21 @@ fn one_substep() -> usize {
 
 /// The most return-map sub-steps a run takes (`--substeps`).
 pub const MAX_SUBSTEPS: usize = 64;
+// `check_substeps`'s message names the bound.
+const _: () = assert!(MAX_SUBSTEPS == 64);
+
+/// `n` if it is a valid `--substeps` (1 to [`MAX_SUBSTEPS`]), else the
+/// option's one-line error.
+pub fn check_substeps(n: usize) -> Result<usize, InputError> {
+    match n {
+        1..=MAX_SUBSTEPS => Ok(n),
+        _ => Err(InputError::Option {
+            name: "substeps",
+            value: n.to_string(),
+            why: "must be in 1..=64 (1: backward Euler over the whole step)",
+        }),
+    }
+}
 
 fn double_precision() -> Method {
     Method::Cholesky
@@ -280,13 +295,7 @@ impl RunConfig {
                 why: "must be in [1e-6, 0.1] (dominant strain)",
             });
         }
-        if !(1..=MAX_SUBSTEPS).contains(&self.substeps) {
-            return Err(InputError::Option {
-                name: "substeps",
-                value: self.substeps.to_string(),
-                why: "must be in 1..=64 (1: backward Euler over the whole step)",
-            });
-        }
+        check_substeps(self.substeps)?;
         if let Some(tol) = self.step_tol {
             if !(tol > 0.0 && tol <= 1.0) {
                 return Err(InputError::Option {

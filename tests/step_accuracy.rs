@@ -195,21 +195,35 @@ fn an_error_controlled_run_resumes_bit_identically_from_its_checkpoint() {
 /// start of each sub-step chord); `Simulation::restore` rebuilds them from the
 /// committed displacements with the element kernel, so they have the bits the
 /// uninterrupted run had (without the rebuild the histories differ: checked).
+/// The sub-steps must also have acted: the final forces differ from backward
+/// Euler's on the same steps' settings by more than Newton's tolerances could
+/// move them (measured: 1.9e-4 relative on x).
 #[test]
 fn a_sub_stepped_run_resumes_bit_identically_from_its_checkpoint() {
-    resumes_bit_identically(SolverSettings { substeps: 4, ..Default::default() });
+    let sub_stepped = resumes_bit_identically(SolverSettings { substeps: 4, ..Default::default() });
+    let mesh = Mesh::shipped("coarse", 1.0).unwrap().unwrap();
+    let mut plain = resume_case(&mesh, SolverSettings::default());
+    assert!(matches!(plain.run(&StopCriteria::at_strain(0.01, 1000), 0.004, |_, _| true), Outcome::Completed { .. }));
+    let (a, b) = (sub_stepped.last().unwrap().force[0], plain.history.last().unwrap().force[0]);
+    eprintln!("final F_x: sub-stepped {a}, backward Euler {b}, {:.2e} relative", (a - b).abs() / b);
+    assert!((a - b).abs() > 1e-5 * b, "sub-steps left the forces as they were: {a} vs {b}");
 }
 
-/// The resume check of the two tests above, with the error-controlled steps
-/// of `--step-tol 0.008` on top of `base`.
-fn resumes_bit_identically(base: SolverSettings) {
-    let mesh = Mesh::shipped("coarse", 1.0).unwrap().unwrap();
+/// The case of the resume checks: 5:5:2 on `mesh` with the error-controlled
+/// steps of `--step-tol 0.008` on top of `base`, its factor dropped after
+/// every 4th step.
+fn resume_case(mesh: &Mesh, base: SolverSettings) -> Simulation<'_> {
     let settings = SolverSettings { threads: 2, fresh_factor_every: 4, ..base }.error_controlled(0.008);
     assert!(settings.carry_factor, "the factor is carried across steps");
-    let fresh = || {
-        let material = MaterialParams::preset("ca").unwrap().model();
-        Simulation::new(&mesh, material, "5:5:2".parse().unwrap(), false, settings.clone()).unwrap()
-    };
+    let material = MaterialParams::preset("ca").unwrap().model();
+    Simulation::new(mesh, material, "5:5:2".parse().unwrap(), false, settings).unwrap()
+}
+
+/// The resume check of the two tests above on [`resume_case`]; the
+/// uninterrupted run's history.
+fn resumes_bit_identically(base: SolverSettings) -> Vec<triaxfem::solver::stepper::StepRecord> {
+    let mesh = Mesh::shipped("coarse", 1.0).unwrap().unwrap();
+    let fresh = || resume_case(&mesh, base.clone());
     let stop = StopCriteria::at_strain(0.01, 1000);
     let mut whole = fresh();
     assert!(matches!(whole.run(&stop, 0.004, |_, _| true), Outcome::Completed { .. }));
@@ -223,4 +237,5 @@ fn resumes_bit_identically(base: SolverSettings) {
     assert!(errors(&whole).iter().all(|&e| e > 0.0), "every step of the run flows plastically");
     assert_eq!(resumed.history, whole.history);
     assert_eq!(errors(&resumed), errors(&whole));
+    whole.history
 }

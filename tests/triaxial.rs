@@ -121,6 +121,30 @@ fn punch_force_equals_pressure_integral_and_reactions() {
     }
 }
 
+/// Requirement: with return-map sub-steps (`--substeps 4`) and the mirror
+/// reduction (5:5:2: only one cell of each mirror pair is integrated in a
+/// step), the whole octant assembled at the converged state still balances:
+/// the reaction of each symmetry plane equals its punch's octant force, to the
+/// 1e-8 of the test above. Only a whole assembly like this one updates the
+/// image cells, whose committed gradients (the sub-steps' chord start) are
+/// never written. It is right because a point updated at its own committed
+/// state does not flow (the return map's tolerance), so no sub-step runs;
+/// with the sub-steps forced at every point the reaction is 2 % off
+/// (checked).
+#[test]
+fn sub_stepped_mirror_runs_keep_reactions_equal_to_punch_forces() {
+    let mesh = coarse();
+    let settings = SolverSettings { residual_tol: 1e-11, increment_tol: 1e-12, substeps: 4, ..Default::default() };
+    let mut sim = simulate(&mesh, ca(), "5:5:2", false, settings, 0.02, 0.005);
+    assert!(sim.symmetry_group().len() > 1, "5:5:2 is solved with the mirror reduction");
+    let last = *sim.history.last().unwrap();
+    let reactions = sim.reactions();
+    for i in 0..3 {
+        let octant = last.force[i] / 4.0;
+        assert!(rel(octant, reactions[i]) < 1e-8, "punch {i}: {octant} vs symmetry reaction {}", reactions[i]);
+    }
+}
+
 /// Requirement: Newton converges quadratically in a plastic step: once the contact
 /// set has settled (here: residual ratio below 10⁻³), each ratio is bounded by
 /// `100 r_k²`. Pairs whose second ratio is within 100× of the round-off floor (the

@@ -111,7 +111,9 @@ pub fn update_point<M: Material>(
         last = material.update(&fi, &state, false)?;
         state = last.state;
     }
-    last.tangent = whole.tangent;
+    if want_tangent {
+        last.tangent = whole.tangent;
+    }
     Ok(last)
 }
 

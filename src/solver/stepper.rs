@@ -817,7 +817,10 @@ impl<'m, M: Material> Simulation<'m, M> {
     /// sub-steps' chord, which a checkpoint does not carry: the kernel's own
     /// gradient at the committed displacements, so the same bits as the run
     /// that wrote the checkpoint had. One residual assembly of every cell;
-    /// the trial states it writes are put back to the committed ones.
+    /// the trial states it writes are put back to the committed ones. A point
+    /// updated at its own committed state does not flow (within the return
+    /// map's tolerance), so that assembly runs no sub-step and does not need
+    /// the gradients it rebuilds.
     fn rebuild_committed_gradients(&mut self) -> Result<(), StepFailure> {
         let planes = self.planes(self.state.path_parameter);
         let u = self.state.u.clone();
