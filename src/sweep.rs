@@ -70,6 +70,9 @@ pub struct StudyDefinition {
     pub step_tol: Option<StepTol>,
     /// Contact points per curved face, 3 or 6 (`RunConfig::contact_rule`).
     pub contact_points: Option<usize>,
+    /// Return-map sub-steps per case, 1 to 64 (`RunConfig::substeps`); none
+    /// given: the run's default, 1.
+    pub substeps: Option<usize>,
     #[serde(default)]
     pub unconfined: bool,
     pub vtk: Option<String>,
@@ -136,6 +139,7 @@ impl StudyDefinition {
             max_step: self.max_step.or(file.max_step),
             step_tol: self.step_tol.or(file.step_tol),
             contact_points: self.contact_points.or(file.contact_points),
+            substeps: self.substeps.or(file.substeps),
             unconfined: self.unconfined || file.unconfined,
             vtk: self.vtk.or(file.vtk),
         }
@@ -297,6 +301,18 @@ impl Study {
                 why: "3 or 6 contact points per face".into(),
             })?,
         };
+        let substeps = def
+            .substeps
+            .map(|n| {
+                crate::run::check_substeps(n).map_err(|_| StudyError::Entry {
+                    entry: format!("substeps = {n}"),
+                    why: format!(
+                        "1 to {} return-map sub-steps (1: backward Euler over the whole step)",
+                        crate::run::MAX_SUBSTEPS
+                    ),
+                })
+            })
+            .transpose()?;
         let mut cases: Vec<Case> = Vec::new();
         let (mut taken, mut next_suffix) = (HashSet::new(), HashMap::new());
         for (ratio, &packing) in ratios.iter().flat_map(|r| packings.iter().map(move |p| (r, p))) {
@@ -344,6 +360,7 @@ impl Study {
                             vtk,
                             packing,
                             contact_rule,
+                            substeps: substeps.unwrap_or(defaults.substeps),
                             ..defaults
                         };
                         config.validate().map_err(|source| StudyError::Case { case: name.clone(), source })?;

@@ -159,16 +159,18 @@ fn bad_numeric_options_are_rejected() {
         "invalid value 'tight' for '--step-tol <STEP_TOL>': expected a tolerance in (0, 1] or off",
         false,
     );
-    // The benchmark takes the run's option, validated before any run.
-    for bad in ["0", "2"] {
-        let (code, _, stderr) = triaxfem(&["bench", "--case", "medium", "--step-tol", bad]);
-        assert_eq!(code, 2, "bench --step-tol {bad}: {stderr}");
-        assert_eq!(
-            stderr.trim_end(),
-            format!(
-                "error: invalid option --step-tol {bad}: must be in (0, 1] (relative error of a step's plastic increment)"
-            ),
-        );
+    // The benchmark takes the run's options, validated before any run.
+    let step_tol = "must be in (0, 1] (relative error of a step's plastic increment)";
+    let substeps = "must be in 1..=64 (1: backward Euler over the whole step)";
+    for (option, bad, why) in [
+        ("--step-tol", "0", step_tol),
+        ("--step-tol", "2", step_tol),
+        ("--substeps", "0", substeps),
+        ("--substeps", "65", substeps),
+    ] {
+        let (code, _, stderr) = triaxfem(&["bench", "--case", "medium", option, bad]);
+        assert_eq!(code, 2, "bench {option} {bad}: {stderr}");
+        assert_eq!(stderr.trim_end(), format!("error: invalid option {option} {bad}: {why}"));
     }
     for bad in ["every=0", "every=x", "sometimes", ""] {
         rejects(

@@ -74,8 +74,9 @@ fn invalid_study_definitions_fail_before_any_case_starts() {
         (vec!["--max-strain", "2"], "study case 5-5-2-ca-coarse: invalid option --max-strain 2: must be in (0, 1)".into()),
         (vec!["--packing", "hcp"], "invalid study entry 'packing hcp': unknown packing 'hcp' (choose sc, bcc or fcc)".into()),
         (vec!["--contact-points", "4"], "invalid study entry 'contact_points = 4': 3 or 6 contact points per face".into()),
+        (vec!["--substeps", "0"], "invalid study entry 'substeps = 0': 1 to 64 return-map sub-steps (1: backward Euler over the whole step)".into()),
         (vec!["--shard", "4/3"], "invalid option --shard '4/3': expected i/n with 1 ≤ i ≤ n".into()),
-        (vec!["--study", &bad_file], format!("study file {bad_file}: line 3, column 1: unknown field `steeps`, expected one of `ratios`, `materials`, `meshes`, `packings`, `set`, `until_density`, `max_strain`, `max_force`, `steps`, `max_step`, `step_tol`, `contact_points`, `unconfined`, `vtk`")),
+        (vec!["--study", &bad_file], format!("study file {bad_file}: line 3, column 1: unknown field `steeps`, expected one of `ratios`, `materials`, `meshes`, `packings`, `set`, `until_density`, `max_strain`, `max_force`, `steps`, `max_step`, `step_tol`, `contact_points`, `substeps`, `unconfined`, `vtk`")),
     ];
     for (extra, expected) in cases {
         let out = dir.join("out");
@@ -152,6 +153,42 @@ fn contact_points_apply_to_every_case_and_bad_counts_are_rejected() {
     let Err(err) = Study::new(&def(Some(4)), Path::new("/tmp/x")) else { panic!("4 points are rejected") };
     let err = err.to_string();
     assert!(err.contains("contact_points = 4") && err.contains("3 or 6"), "{err}");
+}
+
+/// Requirement (issue 16, return-map sub-steps in studies): `substeps` (a study
+/// key and `--substeps`) sets the sub-steps of every case, 1 (backward Euler
+/// over the whole step) unless given; a count outside 1 to 64 is a study error
+/// naming the entry, before any case runs.
+#[test]
+fn substeps_apply_to_every_case_with_the_runs_default() {
+    let def = |n| StudyDefinition {
+        ratios: vec!["5:5:5".into(), "5:5:2".into()],
+        meshes: vec!["coarse".into()],
+        substeps: n,
+        ..Default::default()
+    };
+    let counts = |n| {
+        Study::new(&def(n), Path::new("/tmp/x")).unwrap().cases.iter().map(|c| c.config.substeps).collect::<Vec<_>>()
+    };
+    assert_eq!(counts(None), [1; 2]);
+    assert_eq!(counts(Some(4)), [4; 2]);
+    assert_eq!(counts(Some(64)), [64; 2]);
+    for bad in [0, 65] {
+        let Err(err) = Study::new(&def(Some(bad)), Path::new("/tmp/x")) else { panic!("{bad} sub-steps are rejected") };
+        assert!(err.to_string().starts_with(&format!("invalid study entry 'substeps = {bad}': 1 to 64")), "{err}");
+    }
+    let dir = temp_dir("sweep-substeps");
+    let path = dir.join("study.toml");
+    std::fs::write(&path, "substeps = 4\n").unwrap();
+    let file = StudyDefinition::from_toml(&path).unwrap();
+    assert_eq!(file.substeps, Some(4));
+    assert_eq!(StudyDefinition { substeps: Some(2), ..Default::default() }.over(file.clone()).substeps, Some(2));
+    assert_eq!(
+        StudyDefinition::default().over(file).substeps,
+        Some(4),
+        "the file's count where the command line gives none"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// Requirement (issue 16, error-controlled steps by default): a study's cases
@@ -406,6 +443,13 @@ fn sweeps_resume_after_a_kill_and_shards_merge_to_the_same_results() {
     assert_eq!(code, 0, "{stderr}");
     assert!(!stderr.contains("already complete"), "three-point cases were taken for six-point ones: {stderr}");
     assert_ne!(sweep_csv(&whole), reference, "six contact points moved no force");
+    // So are other return-map sub-steps, and each case's summary records them.
+    let (code, _, stderr) = triaxfem(&study_args(&whole_s, &["--substeps", "4"]));
+    assert_eq!(code, 0, "{stderr}");
+    assert!(!stderr.contains("already complete"), "backward-Euler cases were taken for sub-stepped ones: {stderr}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(first.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["inputs"]["substeps"], 4, "{}", summary["inputs"]);
 
     // Killed after the first case finished, then rerun.
     let killed = dir.join("killed");

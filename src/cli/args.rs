@@ -214,9 +214,10 @@ pub struct SweepArgs {
     /// of young, nu, sigma_y0, k, n, radius.
     #[arg(long = "set", allow_hyphen_values = true)]
     pub set: Vec<String>,
-    /// TOML study file (keys ratios, materials, meshes, [set], until_density,
-    /// max_strain, max_force, steps, unconfined, vtk); command-line lists replace
-    /// the file's, options override it.
+    /// TOML study file (keys ratios, materials, meshes, packings, [set],
+    /// until_density, max_strain, max_force, steps, max_step, step_tol,
+    /// contact_points, substeps, unconfined, vtk); command-line lists replace the
+    /// file's, options override it.
     #[arg(long)]
     pub study: Option<std::path::PathBuf>,
     /// Stop each case at this relative density (default 0.95).
@@ -241,6 +242,9 @@ pub struct SweepArgs {
     /// Contact points per curved face, 3 or 6 (see `run`; default 3).
     #[arg(long)]
     pub contact_points: Option<usize>,
+    /// Return-map sub-steps where a point flows, 1 to 64 (see `run`; default 1).
+    #[arg(long)]
+    pub substeps: Option<usize>,
     /// Remove the punches whose ratio entry is zero.
     #[arg(long)]
     pub unconfined: bool,
@@ -425,6 +429,10 @@ pub enum Command {
         /// (default: the run's, 0.03).
         #[arg(long, default_value_t = triaxfem::run::StepTol::DEFAULT)]
         step_tol: triaxfem::run::StepTol,
+        /// As for a run: return-map sub-steps where a point flows (1: backward
+        /// Euler over the whole step).
+        #[arg(long, default_value_t = 1)]
+        substeps: usize,
     },
     /// Plot one or several run directories (overlaid): force–strain, nominal
     /// pressure–Φ, mean pressure and area–strain, density–strain, as SVG and PNG.

@@ -31,6 +31,7 @@ pub fn bench(
     krylov_iterations: usize,
     method: triaxfem::solver::linear::Method,
     step_tol: triaxfem::run::StepTol,
+    substeps: usize,
 ) -> CliResult {
     let cases = if cases.is_empty() { vec![BenchCase::Medium, BenchCase::Paper] } else { cases.to_vec() };
     let threads = threads.unwrap_or_else(cores);
@@ -47,6 +48,7 @@ pub fn bench(
             krylov_iterations,
             method,
             step_tol: step_tol.0,
+            substeps,
             ..RunConfig::new(
                 ratio.parse().expect("valid"),
                 triaxfem::config::MaterialParams::preset("ca").expect("preset"),
@@ -100,6 +102,7 @@ pub fn bench(
             "threads": threads,
             "krylov_iterations_setting": krylov_iterations,
             "step_tol": step_tol.0,
+            "substeps": substeps,
             "final_force_N": last.map(|l| l.force),
             "final_relative_density": last.map(|l| l.relative_density),
         }));

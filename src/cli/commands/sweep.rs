@@ -31,6 +31,7 @@ pub fn study(a: &SweepArgs) -> Result<triaxfem::sweep::Study, String> {
         max_step: a.max_step,
         step_tol: a.step_tol,
         contact_points: a.contact_points,
+        substeps: a.substeps,
         unconfined: a.unconfined,
         vtk: a.vtk.clone(),
     };
