@@ -178,6 +178,23 @@ fn four_return_map_substeps_cut_the_step_error_of_the_default_tolerance() {
     assert!(study.newton_iterations <= 375 * 4 / 3, "{} Newton iterations", study.newton_iterations);
 }
 
+/// Requirement (issue 16, step accuracy within 0.5 %): four return-map
+/// sub-steps with `--step-tol 0.025` and steps of at most 0.003
+/// (`--max-step 0.003`) keep every force within 0.5 % of the step-converged
+/// curve. The study measured 0.32 / 0.42 / 0.33 % on `coarse` 5:5:5 / 5:5:2 /
+/// 5:1:1 and 0.41 % on `medium` 5:5:2 (docs/verification.md, "Within 0.5 %:
+/// four sub-steps, `--step-tol 0.025` and steps of at most 0.003"). This is
+/// 5:1:1 to ε = 0.15, where steps of up to 0.01 made its largest error. The
+/// bound is the study's 0.33 % up to that strain plus the reference's 0.15 %.
+/// Backward Euler at the default tolerance (1.46 % at ε = 0.15) fails it, and
+/// so do the four sub-steps at 0.03 with steps of up to 0.01 (0.74 %).
+#[test]
+fn four_substeps_with_a_capped_step_keep_five_to_one_within_half_a_percent() {
+    let settings = SolverSettings { substeps: 4, max_step: 0.003, ..SolverSettings::default().error_controlled(0.025) };
+    let study = study_with("5:1:1", settings, 0.15);
+    assert!(study.worst <= 0.0033 + 0.0015, "largest force error {:.3} %", 100.0 * study.worst);
+}
+
 /// Requirement: a run with error-controlled steps resumes from its checkpoint
 /// (through the file format, which carries the flow directions the next step's
 /// estimate starts from) to the same history, bit for bit, as a run that never
