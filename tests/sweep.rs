@@ -128,29 +128,30 @@ fn packing_lists_expand_the_study() {
     assert_eq!(study.cases[1].config.packing, triaxfem::packing::Packing::Bcc);
 }
 
+/// The study of 5:5:5 and 5:5:2 on `coarse` with the options of `options`
+/// (its lists are replaced), checked.
+fn two_ratios(options: StudyDefinition) -> Result<Study, triaxfem::sweep::StudyError> {
+    let def =
+        StudyDefinition { ratios: vec!["5:5:5".into(), "5:5:2".into()], meshes: vec!["coarse".into()], ..options };
+    Study::new(&def, Path::new("/tmp/x"))
+}
+
+/// `field` of every case of [`two_ratios`]`(options)`.
+fn per_case<T>(options: StudyDefinition, field: impl Fn(&triaxfem::run::RunConfig) -> T) -> Vec<T> {
+    two_ratios(options).unwrap().cases.iter().map(|c| field(&c.config)).collect()
+}
+
 /// Requirement: `contact_points` (a study key and `--contact-points`) sets the
 /// contact points of every case; a count other than 3 or 6 is a study error
 /// naming the entry, before any case runs.
 #[test]
 fn contact_points_apply_to_every_case_and_bad_counts_are_rejected() {
     use triaxfem::contact::FaceRule;
-    let def = |n| StudyDefinition {
-        ratios: vec!["5:5:5".into(), "5:5:2".into()],
-        meshes: vec!["coarse".into()],
-        contact_points: n,
-        ..Default::default()
-    };
-    let rules = |n| {
-        Study::new(&def(n), Path::new("/tmp/x"))
-            .unwrap()
-            .cases
-            .iter()
-            .map(|c| c.config.contact_rule)
-            .collect::<Vec<_>>()
-    };
+    let def = |contact_points| StudyDefinition { contact_points, ..Default::default() };
+    let rules = |n| per_case(def(n), |c| c.contact_rule);
     assert_eq!(rules(None), [FaceRule::Three; 2]);
     assert_eq!(rules(Some(6)), [FaceRule::Six; 2]);
-    let Err(err) = Study::new(&def(Some(4)), Path::new("/tmp/x")) else { panic!("4 points are rejected") };
+    let Err(err) = two_ratios(def(Some(4))) else { panic!("4 points are rejected") };
     let err = err.to_string();
     assert!(err.contains("contact_points = 4") && err.contains("3 or 6"), "{err}");
 }
@@ -161,20 +162,13 @@ fn contact_points_apply_to_every_case_and_bad_counts_are_rejected() {
 /// naming the entry, before any case runs.
 #[test]
 fn substeps_apply_to_every_case_with_the_runs_default() {
-    let def = |n| StudyDefinition {
-        ratios: vec!["5:5:5".into(), "5:5:2".into()],
-        meshes: vec!["coarse".into()],
-        substeps: n,
-        ..Default::default()
-    };
-    let counts = |n| {
-        Study::new(&def(n), Path::new("/tmp/x")).unwrap().cases.iter().map(|c| c.config.substeps).collect::<Vec<_>>()
-    };
+    let def = |substeps| StudyDefinition { substeps, ..Default::default() };
+    let counts = |n| per_case(def(n), |c| c.substeps);
     assert_eq!(counts(None), [1; 2]);
     assert_eq!(counts(Some(4)), [4; 2]);
     assert_eq!(counts(Some(64)), [64; 2]);
     for bad in [0, 65] {
-        let Err(err) = Study::new(&def(Some(bad)), Path::new("/tmp/x")) else { panic!("{bad} sub-steps are rejected") };
+        let Err(err) = two_ratios(def(Some(bad))) else { panic!("{bad} sub-steps are rejected") };
         assert!(err.to_string().starts_with(&format!("invalid study entry 'substeps = {bad}': 1 to 64")), "{err}");
     }
     let dir = temp_dir("sweep-substeps");
@@ -198,15 +192,7 @@ fn substeps_apply_to_every_case_with_the_runs_default() {
 #[test]
 fn step_tolerances_apply_to_every_case_with_the_runs_default() {
     use triaxfem::run::StepTol;
-    let def = |t: Option<StepTol>| StudyDefinition {
-        ratios: vec!["5:5:5".into(), "5:5:2".into()],
-        meshes: vec!["coarse".into()],
-        step_tol: t,
-        ..Default::default()
-    };
-    let tols = |t| {
-        Study::new(&def(t), Path::new("/tmp/x")).unwrap().cases.iter().map(|c| c.config.step_tol).collect::<Vec<_>>()
-    };
+    let tols = |step_tol: Option<StepTol>| per_case(StudyDefinition { step_tol, ..Default::default() }, |c| c.step_tol);
     assert_eq!(tols(None), [Some(0.03); 2]);
     assert_eq!(tols(Some(StepTol(Some(0.008)))), [Some(0.008); 2]);
     assert_eq!(tols(Some("off".parse().unwrap())), [None; 2]);
@@ -391,7 +377,8 @@ fn sweep_csv(dir: &Path) -> String {
 /// midway and rerun completes with the same results as an uninterrupted run; the
 /// emitted Slurm job array, its tasks run one by one as Slurm would, plus `sweep
 /// merge` give the same sweep.csv too. A rerun with other contact points
-/// (`--contact-points 6`) runs every case again.
+/// (`--contact-points 6`) runs every case again, and so does one with other
+/// return-map sub-steps (`--substeps 4`), whose forces they move.
 #[test]
 fn sweeps_resume_after_a_kill_and_shards_merge_to_the_same_results() {
     let dir = temp_dir("sweep-resume");
@@ -444,12 +431,34 @@ fn sweeps_resume_after_a_kill_and_shards_merge_to_the_same_results() {
     assert!(!stderr.contains("already complete"), "three-point cases were taken for six-point ones: {stderr}");
     assert_ne!(sweep_csv(&whole), reference, "six contact points moved no force");
     // So are other return-map sub-steps, and each case's summary records them.
+    // The sub-steps reach every case's runs: each final F_x moves from backward
+    // Euler's by more than Newton's tolerances could move it (measured
+    // 5.4e-4 to 4.8e-3 relative; the tolerances move forces by at most 7e-6).
     let (code, _, stderr) = triaxfem(&study_args(&whole_s, &["--substeps", "4"]));
     assert_eq!(code, 0, "{stderr}");
     assert!(!stderr.contains("already complete"), "backward-Euler cases were taken for sub-stepped ones: {stderr}");
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(first.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["inputs"]["substeps"], 4, "{}", summary["inputs"]);
+    let final_fx = |csv: &str| -> Vec<(String, f64)> {
+        let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+        let at = header.iter().position(|h| *h == "final_force_x_N").unwrap();
+        csv.lines()
+            .skip(1)
+            .map(|l| {
+                let v: Vec<&str> = l.split(',').collect();
+                (v[0].to_string(), v[at].parse().unwrap())
+            })
+            .collect()
+    };
+    for ((case, sub_stepped), (same, backward_euler)) in final_fx(&sweep_csv(&whole)).iter().zip(final_fx(&reference)) {
+        assert_eq!(case, &same, "the rows of one case side by side");
+        let moved = (sub_stepped - backward_euler).abs() / backward_euler;
+        assert!(
+            moved > 1e-4,
+            "{case}: four sub-steps moved F_x by only {moved:.1e} ({sub_stepped} vs {backward_euler})"
+        );
+    }
 
     // Killed after the first case finished, then rerun.
     let killed = dir.join("killed");
