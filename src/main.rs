@@ -35,17 +35,7 @@ fn main() -> ExitCode {
         Some(Command::Mesh { mesh }) => commands::mesh::mesh_info(&mesh),
         Some(Command::BenchLinear { all_methods }) => commands::bench::bench_linear(all_methods),
         Some(Command::Plot { dirs, out }) => commands::plot::plot(&dirs, out),
-        Some(Command::Bench { cases, out, threads, krylov_iterations, factor, step_tol, substeps }) => {
-            commands::bench::bench(
-                &cases,
-                out.as_deref(),
-                threads,
-                krylov_iterations,
-                factor.method(),
-                step_tol,
-                substeps,
-            )
-        }
+        Some(Command::Bench(args)) => commands::bench::bench(&args),
         Some(Command::Sweep(args)) => commands::sweep::sweep(&args),
         Some(Command::Calibrate { dirs, out, pressure, min_strain, fix_bulk_modulus, fix_beta }) => {
             commands::calibrate::calibrate(&dirs, &out, pressure, min_strain, fix_bulk_modulus, fix_beta)

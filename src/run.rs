@@ -222,7 +222,7 @@ impl RunConfig {
             packing: Packing::Sc,
             symmetry: SolverSettings::default().symmetry,
             contact_rule: FaceRule::Three,
-            substeps: 1,
+            substeps: SolverSettings::default().substeps,
         }
     }
 

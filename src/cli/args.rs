@@ -147,7 +147,7 @@ pub struct RunArgs {
     /// (5:5:2 within 0.5 % of the step-converged curve) for about 1.5 × the run
     /// time (docs/verification.md, "Sub-stepping with the whole step's
     /// tangent"). 1: backward Euler over the whole step.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = triaxfem::solver::stepper::SolverSettings::default().substeps)]
     pub substeps: usize,
 }
 
@@ -190,6 +190,34 @@ impl MaterialArgs {
         m.validate().map_err(|e| e.to_string())?;
         Ok(m)
     }
+}
+
+/// `triaxfem bench`: the benchmark cases and the run options they take.
+#[derive(clap::Args, Debug)]
+pub struct BenchArgs {
+    /// Which cases: medium (5:5:2 on medium), paper (5:5:5 on paper); default both.
+    #[arg(long = "case", value_enum)]
+    pub cases: Vec<BenchCase>,
+    /// JSON output file (default: standard output).
+    #[arg(long)]
+    pub out: Option<std::path::PathBuf>,
+    /// Threads, as for a run (default: all cores).
+    #[arg(long, value_parser = thread_count)]
+    pub threads: Option<usize>,
+    /// As for a run: CG iterations with an earlier factorisation (0: off).
+    #[arg(long, default_value_t = triaxfem::solver::stepper::SolverSettings::default().krylov_max_iterations)]
+    pub krylov_iterations: usize,
+    /// As for a run: double- or single-precision factorisation.
+    #[arg(long, value_enum, default_value = "single")]
+    pub factor: FactorArg,
+    /// As for a run: error-controlled steps of this tolerance, or `off`
+    /// (default: the run's, 0.03).
+    #[arg(long, default_value_t = triaxfem::run::StepTol::DEFAULT)]
+    pub step_tol: triaxfem::run::StepTol,
+    /// As for a run: return-map sub-steps where a point flows (1: backward
+    /// Euler over the whole step).
+    #[arg(long, default_value_t = triaxfem::solver::stepper::SolverSettings::default().substeps)]
+    pub substeps: usize,
 }
 
 #[derive(clap::Args, Debug)]
@@ -409,31 +437,7 @@ pub enum Command {
     /// Run the fixed benchmark cases (5:5:2 on medium, 5:5:5 on paper, CA, to
     /// D = 0.95) and write JSON: wall time, per-phase times, steps, Newton
     /// iterations, factorisations, DOFs, factor non-zeros, peak memory, threads.
-    Bench {
-        /// Which cases: medium (5:5:2 on medium), paper (5:5:5 on paper); default both.
-        #[arg(long = "case", value_enum)]
-        cases: Vec<BenchCase>,
-        /// JSON output file (default: standard output).
-        #[arg(long)]
-        out: Option<std::path::PathBuf>,
-        /// Threads, as for a run (default: all cores).
-        #[arg(long, value_parser = thread_count)]
-        threads: Option<usize>,
-        /// As for a run: CG iterations with an earlier factorisation (0: off).
-        #[arg(long, default_value_t = triaxfem::solver::stepper::SolverSettings::default().krylov_max_iterations)]
-        krylov_iterations: usize,
-        /// As for a run: double- or single-precision factorisation.
-        #[arg(long, value_enum, default_value = "single")]
-        factor: FactorArg,
-        /// As for a run: error-controlled steps of this tolerance, or `off`
-        /// (default: the run's, 0.03).
-        #[arg(long, default_value_t = triaxfem::run::StepTol::DEFAULT)]
-        step_tol: triaxfem::run::StepTol,
-        /// As for a run: return-map sub-steps where a point flows (1: backward
-        /// Euler over the whole step).
-        #[arg(long, default_value_t = 1)]
-        substeps: usize,
-    },
+    Bench(BenchArgs),
     /// Plot one or several run directories (overlaid): force–strain, nominal
     /// pressure–Φ, mean pressure and area–strain, density–strain, as SVG and PNG.
     Plot {

@@ -2,7 +2,7 @@
 
 use std::time::Instant;
 
-use crate::cli::args::BenchCase;
+use crate::cli::args::{BenchArgs, BenchCase};
 use crate::cli::commands::run::run_error;
 use crate::cli::commands::{cores, load_mesh, write_or_print};
 use crate::cli::error::{CliError, CliResult};
@@ -24,17 +24,11 @@ pub fn peak_memory_mib() -> Option<f64> {
     Some(kib / 1024.0)
 }
 
-pub fn bench(
-    cases: &[BenchCase],
-    out: Option<&std::path::Path>,
-    threads: Option<usize>,
-    krylov_iterations: usize,
-    method: triaxfem::solver::linear::Method,
-    step_tol: triaxfem::run::StepTol,
-    substeps: usize,
-) -> CliResult {
-    let cases = if cases.is_empty() { vec![BenchCase::Medium, BenchCase::Paper] } else { cases.to_vec() };
-    let threads = threads.unwrap_or_else(cores);
+pub fn bench(a: &BenchArgs) -> CliResult {
+    let BenchArgs { krylov_iterations, step_tol, substeps, .. } = *a;
+    let method = a.factor.method();
+    let cases = if a.cases.is_empty() { vec![BenchCase::Medium, BenchCase::Paper] } else { a.cases.clone() };
+    let threads = a.threads.unwrap_or_else(cores);
     let _ = rayon::ThreadPoolBuilder::new().num_threads(threads).build_global();
     let mut results = Vec::new();
     for case in cases {
@@ -115,7 +109,7 @@ pub fn bench(
     }))
     .expect("serialisable")
         + "\n";
-    write_or_print(out, &json)
+    write_or_print(a.out.as_deref(), &json)
 }
 
 pub fn bench_linear(all_methods: bool) -> CliResult {
