@@ -159,11 +159,15 @@ fn bad_numeric_options_are_rejected() {
         "invalid value 'tight' for '--step-tol <STEP_TOL>': expected a tolerance in (0, 1] or off",
         false,
     );
-    // The benchmark takes the run's options, validated before any run.
+    // The benchmark takes the run's options (one clap struct, `SolverArgs`),
+    // validated before any run; a negative tolerance too, which a copy of the
+    // options without `allow_negative_numbers` answered with clap's
+    // "unexpected argument '-0.001'".
     let step_tol = "must be in (0, 1] (relative error of a step's plastic increment)";
     let substeps = "must be in 1..=64 (1: backward Euler over the whole step)";
     for (option, bad, why) in [
         ("--step-tol", "0", step_tol),
+        ("--step-tol", "-0.001", step_tol),
         ("--step-tol", "2", step_tol),
         ("--substeps", "0", substeps),
         ("--substeps", "65", substeps),

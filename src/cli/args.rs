@@ -51,16 +51,6 @@ pub struct RunArgs {
     /// (docs/verification.md).
     #[arg(long, allow_negative_numbers = true, default_value_t = triaxfem::solver::stepper::SolverSettings::default().max_step)]
     pub max_step: f64,
-    /// Error-controlled steps: size each step so that the estimated error of the
-    /// plastic flow's backward-Euler update, relative to the step's plastic
-    /// increment, is this value (still at most --max-step). The default, 0.03,
-    /// keeps every punch force within 1.2–1.5 % of the step-converged curve
-    /// (coarse 5:5:5, 5:5:2, 5:1:1; medium 5:5:2); 0.008 within 0.39 %, at about
-    /// four times the steps; `off`: steps grow after easy Newton solves and halve
-    /// after failures (the stepping before 0.03 became the default: errors of
-    /// 2.5–3.8 %) (docs/verification.md, "Error-controlled steps")
-    #[arg(long, allow_negative_numbers = true, default_value_t = triaxfem::run::StepTol::DEFAULT)]
-    pub step_tol: triaxfem::run::StepTol,
     /// Output directory (default results/<ratio>-<material>-<mesh>/).
     #[arg(long)]
     pub out: Option<std::path::PathBuf>,
@@ -68,10 +58,6 @@ pub struct RunArgs {
     /// unconfined compression); without it a zero entry holds that punch still.
     #[arg(long)]
     pub unconfined: bool,
-    /// Threads for assembly, CG and the factorisation, 1 to 256 (default: all
-    /// cores); results do not depend on it.
-    #[arg(long, value_parser = thread_count)]
-    pub threads: Option<usize>,
     /// Element technology: mean-dilatation (locking-free, default) or standard.
     #[arg(long, value_enum, default_value = "mean-dilatation")]
     pub element: ElementArg,
@@ -82,15 +68,6 @@ pub struct RunArgs {
     /// No progress output (errors only).
     #[arg(long)]
     pub quiet: bool,
-    /// CG iterations allowed on a Newton correction with the last factorisation as
-    /// preconditioner before factorising anew, tried once the residual is below
-    /// 1e-2 of the contact force and at most four contacts switched since that
-    /// factorisation, which may be of an earlier step (with `--step-tol off`: of
-    /// the same step and contact set only). 0: factorise every iteration; at most 1000. Forces
-    /// move within the Newton tolerances: 8e-8 relative against 0 (coarse 5:5:2),
-    /// ~1e-10 with `--step-tol off`.
-    #[arg(long, default_value_t = triaxfem::solver::stepper::SolverSettings::default().krylov_max_iterations)]
-    pub krylov_iterations: usize,
     /// Write DIR/checkpoint.bin every N converged steps (0: only when the run
     /// ends incomplete); `--resume DIR` continues from it.
     #[arg(long, default_value_t = 10)]
@@ -115,11 +92,6 @@ pub struct RunArgs {
     /// standard error.
     #[arg(long)]
     pub debug_newton: bool,
-    /// The factorisation of the tangent: double (Cholesky, solves directly) or
-    /// single (Cholesky of the scaled tangent in single precision, the
-    /// preconditioner of CG on the double-precision tangent; half the memory).
-    #[arg(long, value_enum, default_value = "single")]
-    pub factor: FactorArg,
     /// Mirror symmetry beyond the octant: with `on`, a ratio with equal entries
     /// (5:5:2, 5:1:1: half the unknowns; 5:5:5: a sixth) on a mesh that maps onto
     /// itself when those axes are swapped solves the linear system of the
@@ -140,15 +112,9 @@ pub struct RunArgs {
     /// comes out lower; docs/verification.md, "Mesh accuracy").
     #[arg(long, value_enum, default_value = "3")]
     pub contact_points: ContactPointsArg,
-    /// Sub-steps of the return map where a point flows: the plastic flow of a
-    /// load step is integrated in N backward-Euler steps along the step's
-    /// strain chord, which follows the flow direction as it turns within the
-    /// step. 4 cuts the step error of the default tolerance two to three times
-    /// (5:5:2 within 0.5 % of the step-converged curve) for about 1.5 × the run
-    /// time (docs/verification.md, "Sub-stepping with the whole step's
-    /// tangent"). 1: backward Euler over the whole step.
-    #[arg(long, default_value_t = triaxfem::solver::stepper::SolverSettings::default().substeps)]
-    pub substeps: usize,
+    /// The solver options, shared with `triaxfem bench`.
+    #[command(flatten)]
+    pub solver: SolverArgs,
 }
 
 #[derive(clap::Args, Debug)]
@@ -192,6 +158,68 @@ impl MaterialArgs {
     }
 }
 
+/// The solver options of a run, which `triaxfem bench` takes too: one
+/// definition, so that both parse and check them alike.
+#[derive(clap::Args, Debug, Clone)]
+pub struct SolverArgs {
+    /// Error-controlled steps: size each step so that the estimated error of the
+    /// plastic flow's backward-Euler update, relative to the step's plastic
+    /// increment, is this value (still at most --max-step). The default, 0.03,
+    /// keeps every punch force within 1.2–1.5 % of the step-converged curve
+    /// (coarse 5:5:5, 5:5:2, 5:1:1; medium 5:5:2); 0.008 within 0.39 %, at about
+    /// four times the steps; `off`: steps grow after easy Newton solves and halve
+    /// after failures (the stepping before 0.03 became the default: errors of
+    /// 2.5–3.8 %) (docs/verification.md, "Error-controlled steps")
+    #[arg(long, allow_negative_numbers = true, default_value_t = triaxfem::run::StepTol::DEFAULT)]
+    pub step_tol: triaxfem::run::StepTol,
+    /// Threads for assembly, CG and the factorisation, 1 to 256 (default: all
+    /// cores); results do not depend on it.
+    #[arg(long, value_parser = thread_count)]
+    pub threads: Option<usize>,
+    /// CG iterations allowed on a Newton correction with the last factorisation as
+    /// preconditioner before factorising anew, tried once the residual is below
+    /// 1e-2 of the contact force and at most four contacts switched since that
+    /// factorisation, which may be of an earlier step (with `--step-tol off`: of
+    /// the same step and contact set only). 0: factorise every iteration; at most 1000. Forces
+    /// move within the Newton tolerances: 8e-8 relative against 0 (coarse 5:5:2),
+    /// ~1e-10 with `--step-tol off`.
+    #[arg(long, default_value_t = triaxfem::solver::stepper::SolverSettings::default().krylov_max_iterations)]
+    pub krylov_iterations: usize,
+    /// The factorisation of the tangent: double (Cholesky, solves directly) or
+    /// single (Cholesky of the scaled tangent in single precision, the
+    /// preconditioner of CG on the double-precision tangent; half the memory).
+    #[arg(long, value_enum, default_value = "single")]
+    pub factor: FactorArg,
+    /// Sub-steps of the return map where a point flows: the plastic flow of a
+    /// load step is integrated in N backward-Euler steps along the step's
+    /// strain chord, which follows the flow direction as it turns within the
+    /// step. 4 cuts the step error of the default tolerance two to three times
+    /// (5:5:2 within 0.5 % of the step-converged curve) for about 1.5 × the run
+    /// time (docs/verification.md, "Sub-stepping with the whole step's
+    /// tangent"). 1: backward Euler over the whole step.
+    #[arg(long, default_value_t = triaxfem::solver::stepper::SolverSettings::default().substeps)]
+    pub substeps: usize,
+}
+
+impl SolverArgs {
+    /// The run's threads: `--threads`, else all cores.
+    pub fn threads(&self) -> usize {
+        self.threads.unwrap_or_else(crate::cli::commands::cores)
+    }
+
+    /// `config` with these options.
+    pub fn apply(&self, config: triaxfem::run::RunConfig) -> triaxfem::run::RunConfig {
+        triaxfem::run::RunConfig {
+            step_tol: self.step_tol.0,
+            threads: self.threads(),
+            krylov_iterations: self.krylov_iterations,
+            method: self.factor.method(),
+            substeps: self.substeps,
+            ..config
+        }
+    }
+}
+
 /// `triaxfem bench`: the benchmark cases and the run options they take.
 #[derive(clap::Args, Debug)]
 pub struct BenchArgs {
@@ -201,23 +229,9 @@ pub struct BenchArgs {
     /// JSON output file (default: standard output).
     #[arg(long)]
     pub out: Option<std::path::PathBuf>,
-    /// Threads, as for a run (default: all cores).
-    #[arg(long, value_parser = thread_count)]
-    pub threads: Option<usize>,
-    /// As for a run: CG iterations with an earlier factorisation (0: off).
-    #[arg(long, default_value_t = triaxfem::solver::stepper::SolverSettings::default().krylov_max_iterations)]
-    pub krylov_iterations: usize,
-    /// As for a run: double- or single-precision factorisation.
-    #[arg(long, value_enum, default_value = "single")]
-    pub factor: FactorArg,
-    /// As for a run: error-controlled steps of this tolerance, or `off`
-    /// (default: the run's, 0.03).
-    #[arg(long, default_value_t = triaxfem::run::StepTol::DEFAULT)]
-    pub step_tol: triaxfem::run::StepTol,
-    /// As for a run: return-map sub-steps where a point flows (1: backward
-    /// Euler over the whole step).
-    #[arg(long, default_value_t = triaxfem::solver::stepper::SolverSettings::default().substeps)]
-    pub substeps: usize,
+    /// The run's solver options.
+    #[command(flatten)]
+    pub solver: SolverArgs,
 }
 
 #[derive(clap::Args, Debug)]

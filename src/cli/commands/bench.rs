@@ -25,10 +25,8 @@ pub fn peak_memory_mib() -> Option<f64> {
 }
 
 pub fn bench(a: &BenchArgs) -> CliResult {
-    let BenchArgs { krylov_iterations, step_tol, substeps, .. } = *a;
-    let method = a.factor.method();
     let cases = if a.cases.is_empty() { vec![BenchCase::Medium, BenchCase::Paper] } else { a.cases.clone() };
-    let threads = a.threads.unwrap_or_else(cores);
+    let threads = a.solver.threads();
     let _ = rayon::ThreadPoolBuilder::new().num_threads(threads).build_global();
     let mut results = Vec::new();
     for case in cases {
@@ -37,19 +35,12 @@ pub fn bench(a: &BenchArgs) -> CliResult {
             BenchCase::Paper => ("5:5:5", "paper"),
         };
         let dir = std::env::temp_dir().join(format!("triaxfem-bench-{}-{mesh}", std::process::id()));
-        let config = RunConfig {
-            threads,
-            krylov_iterations,
-            method,
-            step_tol: step_tol.0,
-            substeps,
-            ..RunConfig::new(
-                ratio.parse().expect("valid"),
-                triaxfem::config::MaterialParams::preset("ca").expect("preset"),
-                mesh,
-                dir.clone(),
-            )
-        };
+        let config = a.solver.apply(RunConfig::new(
+            ratio.parse().expect("valid"),
+            triaxfem::config::MaterialParams::preset("ca").expect("preset"),
+            mesh,
+            dir.clone(),
+        ));
         // A bad option (the same for every case) fails before the first run and
         // its progress line, with the run's one-line message (exit code 2).
         config.validate().map_err(CliError::input)?;
@@ -81,7 +72,7 @@ pub fn bench(a: &BenchArgs) -> CliResult {
             "cutbacks": c.cutbacks,
             "newton_iterations": c.newton_iterations,
             "factorizations": c.factorizations,
-            "factor": method,
+            "factor": config.method,
             "reused_factorizations": c.reused_factorizations,
             "krylov_iterations": c.krylov_iterations,
             "tangent_assemblies": t.tangent_assemblies,
@@ -94,9 +85,9 @@ pub fn bench(a: &BenchArgs) -> CliResult {
             "factor_nonzeros": r.factor.factor_nonzeros,
             "peak_memory_mib_so_far": peak_memory_mib(),
             "threads": threads,
-            "krylov_iterations_setting": krylov_iterations,
-            "step_tol": step_tol.0,
-            "substeps": substeps,
+            "krylov_iterations_setting": config.krylov_iterations,
+            "step_tol": config.step_tol,
+            "substeps": config.substeps,
             "final_force_N": last.map(|l| l.force),
             "final_relative_density": last.map(|l| l.relative_density),
         }));

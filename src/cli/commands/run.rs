@@ -1,7 +1,6 @@
 //! The main job: one triaxial run (or the nine Paper III ratios), and `--resume`.
 
 use crate::cli::args::{ElementArg, RunArgs};
-use crate::cli::commands::cores;
 use crate::cli::error::{CliError, CliResult, Failure};
 use crate::cli::progress;
 use triaxfem::config::{LoadRatio, PathSpec};
@@ -54,19 +53,13 @@ pub fn build_config(
     let m = a.material.resolve()?;
     let packing: Packing = a.packing.parse().map_err(|e: triaxfem::packing::UnknownPacking| e.to_string())?;
     let out = out.unwrap_or_else(|| RunConfig::default_out(&ratio, &m.name, &a.mesh, a.unconfined, packing));
-    let config = RunConfig {
-        ratio,
-        material: m,
-        mesh: a.mesh.clone(),
+    let config = a.solver.apply(RunConfig {
         until_density: Some(a.until_density),
         max_strain: a.max_strain,
         max_force: a.max_force,
         steps: a.steps,
         max_step: a.max_step,
-        step_tol: a.step_tol.0,
-        out,
         unconfined: a.unconfined,
-        threads: a.threads.unwrap_or_else(cores),
         element: match a.element {
             ElementArg::MeanDilatation => Element::MeanDilatation,
             ElementArg::Standard => Element::Standard,
@@ -74,17 +67,15 @@ pub fn build_config(
         quiet: a.quiet,
         vtk: a.vtk.parse()?,
         plots: true,
-        krylov_iterations: a.krylov_iterations,
         checkpoint_every: a.checkpoint_every,
         unload: a.unload,
         path,
         debug_newton: a.debug_newton,
-        method: a.factor.method(),
         packing,
         symmetry: a.symmetry.on(),
         contact_rule: a.contact_points.rule(),
-        substeps: a.substeps,
-    };
+        ..RunConfig::new(ratio, m, &a.mesh, out)
+    });
     config.validate().map_err(|e| e.to_string())?;
     Ok(config)
 }
@@ -131,7 +122,7 @@ pub fn run_cases(mut configs: Vec<RunConfig>) -> CliResult {
 pub fn resume(a: &RunArgs) -> CliResult {
     let dir = a.resume.as_deref().expect("checked by the caller");
     let (mut config, state) = triaxfem::run::resume_point(dir).map_err(CliError::input)?;
-    config.threads = a.threads.unwrap_or_else(cores);
+    config.threads = a.solver.threads();
     config.quiet = a.quiet;
     install_interrupt_handler();
     let _ = rayon::ThreadPoolBuilder::new().num_threads(config.threads).build_global();
