@@ -11,7 +11,9 @@
 //! `Δε, 2Δε, …` (`step` of the experiment) whatever the parameters: an adaptive
 //! step sequence would change with them and its step error (≈ 1 %) would be
 //! noise in the finite differences. Model forces between those strains are
-//! interpolated linearly.
+//! interpolated linearly. That fixed path's own step error is a bias (forces
+//! 2.7–4.3 % low at 0.005 on `coarse`); `richardson = true` cancels its first-order
+//! term with a second run of half the step, `2 F(Δε/2) − F(Δε)`.
 //!
 //! **Scaling.** The model is exactly homogeneous: with lengths scaled by `R`
 //! and stresses by `σ_y0`, `F = σ_y0 R² f(u/R; E/σ_y0, ν, k/σ_y0, n)`. Every run is
@@ -259,6 +261,7 @@ struct ExperimentFile {
     base: Option<String>,
     mesh: Option<String>,
     step: Option<f64>,
+    richardson: Option<bool>,
     #[serde(default)]
     weighting: Weighting,
     curve: Vec<CurveFile>,
@@ -300,6 +303,9 @@ pub struct Experiment {
     pub mesh: String,
     /// Dominant-strain increment of the model's fixed path.
     pub step: f64,
+    /// Model forces extrapolated from two step sizes,
+    /// `2 F(step/2) − F(step)` ([`Model`]), instead of `F(step)`.
+    pub richardson: bool,
     pub weighting: Weighting,
     pub curves: Vec<Curve>,
 }
@@ -366,6 +372,7 @@ impl Experiment {
             base,
             mesh: f.mesh.unwrap_or_else(|| "coarse".into()),
             step,
+            richardson: f.richardson.unwrap_or(false),
             weighting: f.weighting,
             curves,
         })
@@ -653,6 +660,9 @@ pub struct Model {
     mesh_name: String,
     dir: PathBuf,
     step: f64,
+    /// Each curve's forces are `2 F(step/2) − F(step)` from a second run of
+    /// half the step ([`Experiment::richardson`]).
+    richardson: bool,
     /// Steps of each curve's run: far enough for every curve of its group
     /// (ratio and confinement), fixed by the experiment.
     steps: Vec<usize>,
@@ -697,6 +707,7 @@ impl Model {
             mesh_name: exp.mesh.clone(),
             dir,
             step: exp.step,
+            richardson: exp.richardson,
             steps,
             jobs: jobs.max(1),
             mode,
@@ -729,6 +740,37 @@ impl Model {
         }
     }
 
+    /// The runs behind `material`'s forces: each curve's run ([`Model::key`]),
+    /// then, with Richardson extrapolation, each curve's run of half the step
+    /// (twice the steps, through the same strains and more).
+    fn keys(&self, exp: &Experiment, material: &MaterialParams) -> Vec<RunKey> {
+        let coarse: Vec<RunKey> = (0..exp.curves.len()).map(|c| self.key(exp, c, material)).collect();
+        let fine = coarse.iter().filter(|_| self.richardson).map(|k| RunKey {
+            step: 0.5 * k.step,
+            steps: 2 * k.steps,
+            ..k.clone()
+        });
+        let fine: Vec<RunKey> = fine.collect();
+        coarse.into_iter().chain(fine).collect()
+    }
+
+    /// The scaled model force of punch `axis` of curve `curve` at dominant
+    /// strain `e` from the runs of [`Model::keys`]: `F(step)`, or with
+    /// Richardson extrapolation `2 F(step/2) − F(step)`. Backward Euler's step
+    /// error is of first order (docs/verification.md, "Step accuracy"), so the
+    /// combination cancels its leading term (docs/fit.md, "The model's step
+    /// error"). Both runs pass through every strain of the coarse one; between
+    /// those both are interpolated linearly.
+    fn scaled_force(&self, runs: &[Arc<RunResponse>], curve: usize, axis: usize, e: f64) -> Option<f64> {
+        let coarse = runs[curve].force_at(axis, e)?;
+        if self.richardson {
+            let fine = runs[curve + runs.len() / 2].force_at(axis, e)?;
+            Some(2.0 * fine - coarse)
+        } else {
+            Some(coarse)
+        }
+    }
+
     /// Model forces (N) at every sample (`samples(exp)`) for each material; None
     /// for a material whose run failed or was not made (`Shard`/`Plan` mode).
     fn predict(
@@ -737,8 +779,7 @@ impl Model {
         samples: &[Sample],
         materials: &[MaterialParams],
     ) -> Vec<Option<DVector<f64>>> {
-        let keys: Vec<Vec<RunKey>> =
-            materials.iter().map(|m| (0..exp.curves.len()).map(|c| self.key(exp, c, m)).collect()).collect();
+        let keys: Vec<Vec<RunKey>> = materials.iter().map(|m| self.keys(exp, m)).collect();
         // The round: every distinct run these materials need, in order; the runs
         // not in memory come from disk or are made. A shard's share is taken from
         // the whole round, so that every task of an array agrees on it whichever
@@ -823,7 +864,7 @@ impl Model {
                 let mut f = DVector::zeros(samples.len());
                 for (i, s) in samples.iter().enumerate() {
                     let r = exp.curves[s.curve].radius;
-                    f[i] = m.sigma_y0 * r * r * runs[s.curve].force_at(s.axis, s.strain)?;
+                    f[i] = m.sigma_y0 * r * r * self.scaled_force(&runs, s.curve, s.axis, s.strain)?;
                 }
                 Some(f)
             })
@@ -1123,6 +1164,9 @@ pub struct FitReport {
     pub experiment: String,
     pub mesh: String,
     pub step: f64,
+    /// Model forces extrapolated from the step and half of it
+    /// ([`Experiment::richardson`]).
+    pub richardson: bool,
     pub weighting: Weighting,
     pub parameters: Vec<Estimate>,
     /// The parameters held fixed, with their values.
@@ -1305,6 +1349,7 @@ pub fn fit(exp: &Experiment, opts: &FitOptions) -> Result<FitOutcome, FitError> 
         experiment: exp.path.display().to_string(),
         mesh: model.mesh_name().to_string(),
         step: exp.step,
+        richardson: exp.richardson,
         weighting: exp.weighting,
         parameters,
         fixed: Param::ALL.iter().filter(|p| !free.contains(p)).map(|p| (p.name(), p.get(&base))).collect(),
@@ -1328,17 +1373,19 @@ pub fn fit(exp: &Experiment, opts: &FitOptions) -> Result<FitOutcome, FitError> 
     let json = serde_json::to_string_pretty(&report).expect("plain data serialises") + "\n";
     let path = opts.out.join("fit.json");
     write_atomic(&path, json.as_bytes()).map_err(|source| FitError::Io { path, source })?;
-    // The fitted curves at every step of the final runs.
+    // The fitted curves at every step of the final (coarse) runs.
+    let keys = model.keys(&exp, &material);
+    let runs: Option<Vec<Arc<RunResponse>>> = keys.iter().map(|k| model.cache.get(&k.file_name()).cloned()).collect();
     let curves: Vec<Vec<(f64, [f64; 3])>> = (0..exp.curves.len())
         .map(|c| {
-            let key = model.key(&exp, c, &material);
             let r = exp.curves[c].radius;
             let scale = material.sigma_y0 * r * r;
-            model.cache.get(&key.file_name()).map_or_else(Vec::new, |run| {
-                std::iter::once((0.0, [0.0; 3]))
-                    .chain(run.strain.iter().zip(&run.force).map(|(e, f)| (*e, f.map(|v| v * scale))))
-                    .collect()
-            })
+            let Some(runs) = &runs else { return Vec::new() };
+            let at = |e: f64| -> Option<[f64; 3]> {
+                let f: [Option<f64>; 3] = std::array::from_fn(|axis| model.scaled_force(runs, c, axis, e));
+                Some([f[0]? * scale, f[1]? * scale, f[2]? * scale])
+            };
+            std::iter::once((0.0, [0.0; 3])).chain(runs[c].strain.iter().filter_map(|&e| Some((e, at(e)?)))).collect()
         })
         .collect();
     let residuals: Vec<(usize, usize, f64, f64)> = samples

@@ -269,3 +269,66 @@ fn bad_measured_data_are_rejected_naming_file_line_and_column() {
     assert!(fit::parse_params("sigma_y0,q").unwrap_err().to_string().contains("unknown parameter"));
     assert!(fit::parse_assignments("fix", "young=abc").unwrap_err().to_string().contains("--fix young=abc"));
 }
+
+/// The step-converged 5:5:5 curve of CA on `coarse` (the Richardson reference
+/// of docs/verification.md, "Step accuracy", R = 1 mm) at ε = 0.02, 0.05 and
+/// 0.10, as a measured curve in `dir/converged.csv`.
+fn step_converged_curve(dir: &Path) {
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/step-converged-coarse.csv");
+    let mut csv = String::from("strain_x,strain_y,strain_z,force_x,force_y,force_z\n");
+    for line in std::fs::read_to_string(fixture).unwrap().lines().skip(1) {
+        let v: Vec<&str> = line.split(',').collect();
+        let e: f64 = v[1].parse().unwrap();
+        if v[0] == "5:5:5" && e <= 0.1 + 1e-9 {
+            csv += &format!("{e},{e},{e},{},{},{}\n", v[2], v[3], v[4]);
+        }
+    }
+    assert_eq!(csv.lines().count(), 4, "three reference strains");
+    std::fs::write(dir.join("converged.csv"), csv).unwrap();
+}
+
+/// Requirement (the fit's model forces are step-converged where asked): fitted
+/// to the step-converged CA curve (5:5:5 on `coarse`, ε = 0.02, 0.05, 0.10), σ_y0
+/// alone free, the model of fixed 0.005 steps carries backward Euler's step
+/// error (its forces 0.74, 4.30 and 2.37 % low there, docs/fit.md) into σ_y0,
+/// and `richardson = true` (forces `2 F(0.0025) − F(0.005)`, −0.13, +0.21 and
+/// +0.43 %) gives CA's 37 MPa back within 0.43 % + 0.15 %: the largest force
+/// error of the extrapolation at these strains plus the reference's own
+/// uncertainty. Without the extrapolation σ_y0 lies outside that bound.
+#[test]
+fn richardson_extrapolated_model_forces_fit_the_step_converged_curve() {
+    let dir = scratch("richardson");
+    step_converged_curve(&dir);
+    let ca = MaterialParams::preset("ca").unwrap();
+    let toml = experiment(&dir, &[("converged", "5:5:5", false, "x")], 0.005);
+    let plain = std::fs::read_to_string(&toml).unwrap();
+    let start = [(Param::SigmaY0, 0.95 * ca.sigma_y0)];
+    let mut fitted = Vec::new();
+    for richardson in [false, true] {
+        std::fs::write(&toml, plain.replace("step = 0.005", &format!("step = 0.005\nrichardson = {richardson}")))
+            .unwrap();
+        let exp = Experiment::from_toml(&toml).unwrap();
+        assert_eq!(exp.richardson, richardson);
+        let out = dir.join(format!("out-{richardson}"));
+        let r = done(fit::fit(&exp, &options(&out, &[Param::SigmaY0], &start, &[])).unwrap());
+        let s = estimate(&r, "sigma_y0").value;
+        eprintln!(
+            "richardson = {richardson}: sigma_y0 {s:.4} MPa ({:+.3} %), {} iterations, {} runs, {:.1} s",
+            100.0 * (s / ca.sigma_y0 - 1.0),
+            r.iterations,
+            r.runs_made,
+            r.seconds
+        );
+        let json: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("fit.json")).unwrap()).unwrap();
+        assert_eq!(json["richardson"], richardson);
+        fitted.push(s);
+    }
+    let bound = (0.43 + 0.15) / 100.0;
+    assert!((fitted[1] / ca.sigma_y0 - 1.0).abs() <= bound, "extrapolated: {} MPa", fitted[1]);
+    assert!((fitted[0] / ca.sigma_y0 - 1.0).abs() > bound, "one step size: {} MPa", fitted[0]);
+    // A value that is not a boolean is a one-line error naming the file and key.
+    std::fs::write(&toml, plain.replace("step = 0.005", "step = 0.005\nrichardson = 2")).unwrap();
+    let e = Experiment::from_toml(&toml).unwrap_err().to_string();
+    assert!(e.contains("experiment.toml") && e.contains("richardson") && !e.contains('\n'), "{e}");
+}
