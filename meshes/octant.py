@@ -81,6 +81,21 @@ def snap(x):
     return tuple(x)
 
 
+class MergedNodes:
+    """Nodes merged by their exact coordinates: `id(x)` is the 1-based index of x,
+    a new one the first time x is seen; `xyz` lists them in that order."""
+
+    def __init__(self):
+        self.xyz = []
+        self._ids = {}
+
+    def id(self, x):
+        if x not in self._ids:
+            self._ids[x] = len(self.xyz) + 1
+            self.xyz.append(x)
+        return self._ids[x]
+
+
 def set_mesh_options(order):
     """The meshing options every shipped mesh is made with: Delaunay 3D, optimised,
     elements of `order` with their high-order nodes on the geometry, a fixed seed."""
@@ -181,15 +196,7 @@ def main(argv):
     gmsh.model.remove()
 
     # Six copies: new coordinates x'_k = x_perm[k]; merge coincident nodes.
-    node_id = {}
-    node_xyz = []
-
-    def nid(x):
-        if x not in node_id:
-            node_id[x] = len(node_xyz) + 1
-            node_xyz.append(x)
-        return node_id[x]
-
+    nodes = MergedNodes()
     cells = []
     faces = {"symmetry_x": [], "symmetry_y": [], "symmetry_z": [], "curved": []}
     for perm in itertools.permutations(range(3)):
@@ -198,7 +205,7 @@ def main(argv):
             for j in range(i + 1, 3):
                 if perm[i] > perm[j]:
                     sign = -sign
-        mapped = {t: nid(tuple(x[perm[k]] for k in range(3))) for t, x in pos.items()}
+        mapped = {t: nodes.id(tuple(x[perm[k]] for k in range(3))) for t, x in pos.items()}
         for tet in tets:
             c = [mapped[t] for t in tet]
             if sign < 0:
@@ -215,8 +222,8 @@ def main(argv):
     suffix = "" if order == 2 else "-tet4"
     suffix += "-binary" if binary else ""
     out = f"octant-{name}{suffix}.msh"
-    write_discrete(out, node_xyz, cells, faces, tet_type, binary)
-    print(f"{out}: size {size}, order {order}, {len(cells)} tetrahedra, {len(node_xyz)} nodes,"
+    write_discrete(out, nodes.xyz, cells, faces, tet_type, binary)
+    print(f"{out}: size {size}, order {order}, {len(cells)} tetrahedra, {len(nodes.xyz)} nodes,"
           f" gmsh {gmsh.__version__}")
     gmsh.finalize()
     return 0

@@ -9,12 +9,15 @@ that edge travels: size FINE in the surface layer of depth SHELL within the dist
 RHO of the pole, growing linearly to SIZE over the further distance GRADE, sideways
 and inwards.
 
-Unlike `octant.py`, the octant is meshed whole (sphere ∩ positive box), not built
-from the permuted fundamental domain: refinement at one pole is not symmetric under
-the permutations of the axes, so symmetric loading ratios give equal forces here only
-to the mesh's own asymmetry. Use it for 0:0:1 (symmetric in x and y up to that
-asymmetry), not for the triaxial ratios. Physical groups and the MSH 4.1 writer are
-those of `octant.py`.
+The refinement at one pole is not symmetric under every permutation of the axes,
+so the fundamental domain of `octant.py` (one sixth) cannot be used. It is symmetric
+under the swap of x and y, though, and so is uniaxial loading along z: gmsh meshes
+the half H = {x >= y >= 0, z >= 0} of the octant, and its mirror image in the plane
+x = y is added, with the nodes of that plane snapped onto it and merged. The mesh is
+then exactly invariant under (x, y, z) -> (y, x, z), and triaxfem solves 0:0:1 on it
+with half the unknowns (the mirror reduction of `solver::symmetry`). Symmetric
+triaxial ratios still see a mesh that is not symmetric in z: use it for 0:0:1. Physical
+groups and the MSH 4.1 writer are those of `octant.py`.
 
 Usage:  python3 meshes/octant_pole.py NAME SIZE FINE RHO SHELL GRADE
         e.g. python3 meshes/octant_pole.py zpole 0.1 0.025 0.5 0.1 0.15
@@ -24,7 +27,7 @@ import sys
 
 import gmsh
 
-from octant import TOL, set_mesh_options, write_discrete
+from octant import TET_MIRROR, TOL, MergedNodes, set_mesh_options, write_discrete
 
 
 def main(argv):
@@ -35,11 +38,15 @@ def main(argv):
     size, fine, rho, shell, grade = (float(a) for a in argv[2:])
     gmsh.initialize()
     gmsh.option.setNumber("General.Terminal", 0)
-    gmsh.model.add("octant-whole")
+    gmsh.model.add("octant-half")
     occ = gmsh.model.occ
     sphere = occ.addSphere(0, 0, 0, 1.0)
-    box = occ.addBox(0, 0, 0, 2, 2, 2)
-    out, _ = occ.intersect([(3, sphere)], [(3, box)])
+    # The prism over the triangle (0,0), (2,0), (2,2): x >= y >= 0, 0 <= z <= 2.
+    p = [occ.addPoint(*c) for c in [(0, 0, 0), (2, 0, 0), (2, 2, 0)]]
+    loop = occ.addCurveLoop([occ.addLine(p[0], p[1]), occ.addLine(p[1], p[2]), occ.addLine(p[2], p[0])])
+    base = occ.addPlaneSurface([loop])
+    prism = [e for e in occ.extrude([(2, base)], 0, 0, 2) if e[0] == 3]
+    out, _ = occ.intersect([(3, sphere)], prism)
     occ.synchronize()
     vol = out[0][1]
 
@@ -55,27 +62,49 @@ def main(argv):
     set_mesh_options(2)
     gmsh.model.mesh.generate(3)
 
+    def snap(c):
+        x = [v if abs(v) > TOL else 0.0 for v in c]
+        if abs(x[0] - x[1]) < TOL:
+            x[0] = x[1] = 0.5 * (x[0] + x[1])
+        return tuple(x)
+
     tags, coords, _ = gmsh.model.mesh.getNodes()
-    index = {int(t): i + 1 for i, t in enumerate(tags)}
-    node_xyz = []
-    for i in range(len(tags)):
-        x = [c if abs(c) > TOL else 0.0 for c in coords[3 * i:3 * i + 3]]
-        node_xyz.append(tuple(x))
+    pos = {int(t): snap(coords[3 * i:3 * i + 3]) for i, t in enumerate(tags)}
     _, etags, enodes = gmsh.model.mesh.getElements(3, vol)
-    cells = [[index[int(t)] for t in enodes[0][i * 10:(i + 1) * 10]] for i in range(len(etags[0]))]
-    faces = {"symmetry_x": [], "symmetry_y": [], "symmetry_z": [], "curved": []}
+    tets = [list(map(int, enodes[0][i * 10:(i + 1) * 10])) for i in range(len(etags[0]))]
+    tris = {"y": [], "z": [], "curved": []}
     for dim, tag in gmsh.model.getEntities(2):
-        c = gmsh.model.occ.getCenterOfMass(dim, tag)
-        flat = [k for k in range(3) if abs(c[k]) < 1e-9]
-        key = "symmetry_" + "xyz"[flat[0]] if flat else "curved"
+        cx, cy, cz = gmsh.model.occ.getCenterOfMass(dim, tag)
+        if abs(cy) < 1e-9:
+            kind = "y"
+        elif abs(cz) < 1e-9:
+            kind = "z"
+        elif abs(cx - cy) < 1e-9:
+            continue  # the internal plane x = y
+        else:
+            kind = "curved"
         _, ft, fn = gmsh.model.mesh.getElements(2, tag)
-        faces[key] += [[index[int(t)] for t in fn[0][i * 6:(i + 1) * 6]] for i in range(len(ft[0]))]
+        tris[kind] += [list(map(int, fn[0][i * 6:(i + 1) * 6])) for i in range(len(ft[0]))]
     gmsh.model.remove()
 
+    # H and its mirror image (x, y, z) -> (y, x, z); coincident nodes merged.
+    nodes = MergedNodes()
+    cells = []
+    faces = {"symmetry_x": [], "symmetry_y": [], "symmetry_z": [], "curved": []}
+    for mirror in (False, True):
+        mapped = {t: nodes.id((x[1], x[0], x[2]) if mirror else x) for t, x in pos.items()}
+        for tet in tets:
+            c = [mapped[t] for t in tet]
+            cells.append([c[i] for i in TET_MIRROR[11]] if mirror else c)
+        faces["curved"] += [[mapped[t] for t in tri] for tri in tris["curved"]]
+        faces["symmetry_z"] += [[mapped[t] for t in tri] for tri in tris["z"]]
+        # The face y = 0 of H is the face x = 0 of its mirror image.
+        faces["symmetry_x" if mirror else "symmetry_y"] += [[mapped[t] for t in tri] for tri in tris["y"]]
+
     out = f"octant-{name}.msh"
-    write_discrete(out, node_xyz, cells, faces, 11, False)
+    write_discrete(out, nodes.xyz, cells, faces, 11, False)
     print(f"{out}: size {size}, fine {fine} within {rho} of (0,0,1) to depth {shell}, grade {grade};"
-          f" {len(cells)} tetrahedra, {len(node_xyz)} nodes, gmsh {gmsh.__version__}")
+          f" {len(cells)} tetrahedra, {len(nodes.xyz)} nodes, gmsh {gmsh.__version__}")
     gmsh.finalize()
     return 0
 

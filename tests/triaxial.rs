@@ -335,9 +335,11 @@ fn elastic_hydrostatic_compression_follows_the_nonlocal_contact_law() {
 /// of points at a time and p/σ_y comes out 0.9–1.45 × the fit on coarse and
 /// 0.97–1.14 × on `paper`. `meshes/octant-zpole.msh` puts size R/33 on the cap
 /// the edge crosses (within 0.48 R of the z pole, 0.06 R deep) and is coarse
-/// elsewhere (2 974 cells). Mesh study (docs/verification.md): this mesh gives
-/// 0.969–1.056, one with the bulk at R/6.7 (3 773 cells) 0.962–1.059, one with
-/// R/40 on the cap (7 927 cells) 0.955–1.040; the band is the spec's.
+/// elsewhere (2 920 cells, mirror-symmetric in x and y, so the run solves half
+/// the unknowns). Mesh study (docs/verification.md): this mesh gives
+/// 0.970–1.049 over 50 steps, the earlier whole-octant one 0.969–1.056, one with
+/// the bulk at R/6.7 (3 773 cells) 0.962–1.059, one with R/40 on the cap (7 927
+/// cells) 0.955–1.040; the band is the requirement's.
 #[test]
 fn perfectly_plastic_mean_contact_pressure_follows_the_published_band() {
     let mesh = Mesh::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("meshes/octant-zpole.msh"), 1.0).unwrap();

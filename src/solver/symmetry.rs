@@ -34,8 +34,8 @@
 //! (`Material::is_isotropic`), the load path must be invariant
 //! (equal punch strains along the whole path, equal planes in use) and the mesh
 //! must map onto itself node for node and cell for cell, bit for bit in the
-//! coordinates. Otherwise (`octant-zpole.msh`, a user's unsymmetric mesh, 5:4:3)
-//! the octant system is solved as before.
+//! coordinates. Otherwise (a user's unsymmetric mesh, 5:4:3, `octant-zpole.msh`
+//! under any ratio but 0:0:c and c:c:d) the octant system is solved as before.
 
 use std::collections::HashMap;
 
@@ -627,21 +627,32 @@ mod tests {
     }
 
     /// Requirement: no reduction where it would not be exact: a trivial group,
-    /// or a mesh that does not map onto itself (the pole-refined mesh).
+    /// or a mesh that does not map onto itself (`coarse` with one interior node
+    /// moved off its mirror images by 1e-6 R); and the reduction for 0:0:1 on the
+    /// pole-refined mesh, which is made mirror-symmetric in x and y
+    /// (`meshes/octant_pole.py`).
     #[test]
     fn an_unsymmetric_mesh_or_load_is_solved_whole() {
         let mesh = coarse();
-        let assembler = super::super::assembly::Assembler::new(&mesh);
-        let dofs = DofMap::symmetry(&mesh);
-        let trivial = load_group(&LoadPath::Ratio { fractions: [1.0, 0.8, 0.6] }, [true; 3]);
         let shape = super::super::geometry::Geometry::new(&mesh, 2).shape;
-        assert!(Reduction::new(&mesh, &dofs, &assembler.pattern, &trivial, &shape).is_none());
+        let reduction = |mesh: &Mesh, group: &[AxisPermutation]| {
+            let assembler = super::super::assembly::Assembler::new(mesh);
+            let dofs = DofMap::symmetry(mesh);
+            Reduction::new(mesh, &dofs, &assembler.pattern, group, &shape).is_some()
+        };
+        let trivial = load_group(&LoadPath::Ratio { fractions: [1.0, 0.8, 0.6] }, [true; 3]);
+        assert!(!reduction(&mesh, &trivial));
+        let pair = load_group(&LoadPath::Ratio { fractions: [0.0, 0.0, 1.0] }, [false, false, true]);
+        assert!(reduction(&mesh, &pair), "coarse maps onto itself");
+        let mut nudged = mesh.clone();
+        let inner = nudged.coords.iter().position(|x| x.iter().all(|&c| c > 0.2) && x[0] != x[1]).unwrap();
+        nudged.coords[inner][0] += 1e-6 * mesh.radius;
+        assert!(!reduction(&nudged, &pair), "one node off its image");
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("meshes/octant-zpole.msh");
         let pole = Mesh::load(&path, 1.0).unwrap();
-        let assembler = super::super::assembly::Assembler::new(&pole);
-        let dofs = DofMap::symmetry(&pole);
-        let pair = load_group(&LoadPath::Ratio { fractions: [0.0, 0.0, 1.0] }, [false, false, true]);
-        assert!(Reduction::new(&pole, &dofs, &assembler.pattern, &pair, &shape).is_none());
+        assert!(reduction(&pole, &pair), "the pole mesh is mirror-symmetric in x and y");
+        let all = load_group(&LoadPath::Ratio { fractions: [1.0, 1.0, 1.0] }, [true; 3]);
+        assert!(!reduction(&pole, &all), "but not under the other permutations");
     }
 
     #[test]
