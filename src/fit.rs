@@ -744,14 +744,13 @@ impl Model {
     /// then, with Richardson extrapolation, each curve's run of half the step
     /// (twice the steps, through the same strains and more).
     fn keys(&self, exp: &Experiment, material: &MaterialParams) -> Vec<RunKey> {
-        let coarse: Vec<RunKey> = (0..exp.curves.len()).map(|c| self.key(exp, c, material)).collect();
-        let fine = coarse.iter().filter(|_| self.richardson).map(|k| RunKey {
-            step: 0.5 * k.step,
-            steps: 2 * k.steps,
-            ..k.clone()
-        });
-        let fine: Vec<RunKey> = fine.collect();
-        coarse.into_iter().chain(fine).collect()
+        let mut keys: Vec<RunKey> = (0..exp.curves.len()).map(|c| self.key(exp, c, material)).collect();
+        if self.richardson {
+            let fine: Vec<RunKey> =
+                keys.iter().map(|k| RunKey { step: 0.5 * k.step, steps: 2 * k.steps, ..k.clone() }).collect();
+            keys.extend(fine);
+        }
+        keys
     }
 
     /// The scaled model force of punch `axis` of curve `curve` at dominant
@@ -764,7 +763,8 @@ impl Model {
     fn scaled_force(&self, runs: &[Arc<RunResponse>], curve: usize, axis: usize, e: f64) -> Option<f64> {
         let coarse = runs[curve].force_at(axis, e)?;
         if self.richardson {
-            let fine = runs[curve + runs.len() / 2].force_at(axis, e)?;
+            // One coarse run per curve first ([`Model::keys`]), then the fine ones.
+            let fine = runs[self.steps.len() + curve].force_at(axis, e)?;
             Some(2.0 * fine - coarse)
         } else {
             Some(coarse)

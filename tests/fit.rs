@@ -310,7 +310,14 @@ fn richardson_extrapolated_model_forces_fit_the_step_converged_curve() {
         let exp = Experiment::from_toml(&toml).unwrap();
         assert_eq!(exp.richardson, richardson);
         let out = dir.join(format!("out-{richardson}"));
-        let r = done(fit::fit(&exp, &options(&out, &[Param::SigmaY0], &start, &[])).unwrap());
+        let mut opts = options(&out, &[Param::SigmaY0], &start, &[]);
+        opts.mode = Mode::Plan;
+        match fit::fit(&exp, &opts).unwrap() {
+            FitOutcome::Pending { runs, made: 0 } if runs == 1 + richardson as usize => {}
+            other => panic!("the start point's round: one run, and its half-step run to extrapolate: {other:?}"),
+        }
+        opts.mode = Mode::Run;
+        let r = done(fit::fit(&exp, &opts).unwrap());
         let s = estimate(&r, "sigma_y0").value;
         eprintln!(
             "richardson = {richardson}: sigma_y0 {s:.4} MPa ({:+.3} %), {} iterations, {} runs, {:.1} s",
