@@ -771,6 +771,48 @@ impl Model {
         }
     }
 
+    /// The model's step error at `material` ([`StepError`]), from one more run
+    /// per curve, of half the step: `F(step)` against the Richardson value
+    /// `2 F(step/2) − F(step)`, which is within 0.43–0.67 % of the
+    /// step-converged forces on `coarse` (docs/fit.md, "The model's step
+    /// error"), where `F(step)` is 2.7–4.3 % below them. Each sample's error is
+    /// relative to its extrapolated force, floored at 2 % of that punch's
+    /// largest on the curve (as the relative weighting floors the measured
+    /// force); the largest in magnitude is returned. None with `richardson`
+    /// (its own error would need a quarter step), outside `Mode::Run`, or where
+    /// a run failed.
+    fn step_error(&mut self, exp: &Experiment, samples: &[Sample], material: &MaterialParams) -> Option<StepError> {
+        if self.richardson || self.mode != Mode::Run {
+            return None;
+        }
+        let one = std::slice::from_ref(material);
+        let coarse = self.predict(exp, samples, one).pop()??;
+        self.richardson = true;
+        let extrapolated = self.predict(exp, samples, one).pop();
+        self.richardson = false;
+        let extrapolated = extrapolated??;
+        let peak = |s: &Sample| {
+            samples
+                .iter()
+                .zip(extrapolated.iter())
+                .filter(|(t, _)| t.curve == s.curve && t.axis == s.axis)
+                .fold(0.0, |m: f64, (_, f)| m.max(f.abs()))
+        };
+        samples
+            .iter()
+            .enumerate()
+            .map(|(i, s)| {
+                let reference = extrapolated[i].abs().max(0.02 * peak(s)).max(1e-300);
+                StepError {
+                    relative: (coarse[i] - extrapolated[i]) / reference,
+                    curve: exp.curves[s.curve].label.clone(),
+                    punch: ["x", "y", "z"][s.axis],
+                    strain: s.strain,
+                }
+            })
+            .max_by(|a, b| a.relative.abs().total_cmp(&b.relative.abs()))
+    }
+
     /// Model forces (N) at every sample (`samples(exp)`) for each material; None
     /// for a material whose run failed or was not made (`Shard`/`Plan` mode).
     fn predict(
@@ -1158,6 +1200,18 @@ pub struct Estimate {
     pub identified: bool,
 }
 
+/// The model's estimated step error at the fitted parameters
+/// ([`Model::step_error`]): its largest relative force error over the samples,
+/// and where.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct StepError {
+    /// `F(step) / F_extrapolated − 1` (negative: the model's forces are low).
+    pub relative: f64,
+    pub curve: String,
+    pub punch: &'static str,
+    pub strain: f64,
+}
+
 /// The fit's result (`fit.json`).
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct FitReport {
@@ -1167,6 +1221,9 @@ pub struct FitReport {
     /// Model forces extrapolated from the step and half of it
     /// ([`Experiment::richardson`]).
     pub richardson: bool,
+    /// The model's step error at the fitted parameters, without `richardson`
+    /// (null with it, or in Shard and Plan modes).
+    pub step_error: Option<StepError>,
     pub weighting: Weighting,
     pub parameters: Vec<Estimate>,
     /// The parameters held fixed, with their values.
@@ -1341,6 +1398,17 @@ pub fn fit(exp: &Experiment, opts: &FitOptions) -> Result<FitOutcome, FitError> 
             identified: why.is_empty(),
         });
     }
+    let step_error = model.step_error(&exp, &samples, &material);
+    if let Some(e) = step_error.as_ref().filter(|e| e.relative.abs() > 0.01) {
+        warnings.push(format!(
+            "the model's step error is {:+.1} % of the force at the fitted parameters ({} F_{} at strain {}): \
+             richardson = true in the experiment file removes most of it (docs/fit.md)",
+            100.0 * e.relative,
+            e.curve,
+            e.punch,
+            fmt_num(e.strain)
+        ));
+    }
     if !solution.converged {
         warnings.push(format!("the fit did not converge: {}", solution.reason));
     }
@@ -1350,6 +1418,7 @@ pub fn fit(exp: &Experiment, opts: &FitOptions) -> Result<FitOutcome, FitError> 
         mesh: model.mesh_name().to_string(),
         step: exp.step,
         richardson: exp.richardson,
+        step_error,
         weighting: exp.weighting,
         parameters,
         fixed: Param::ALL.iter().filter(|p| !free.contains(p)).map(|p| (p.name(), p.get(&base))).collect(),

@@ -294,7 +294,10 @@ fn step_converged_curve(dir: &Path) {
 /// and `richardson = true` (forces `2 F(0.0025) − F(0.005)`, −0.13, +0.21 and
 /// +0.43 %) gives CA's 37 MPa back within 0.43 % + 0.15 %: the largest force
 /// error of the extrapolation at these strains plus the reference's own
-/// uncertainty. Without the extrapolation σ_y0 lies outside that bound.
+/// uncertainty. Without the extrapolation σ_y0 lies outside that bound, and
+/// the fit reports the model's step error at its parameters (`step_error`,
+/// estimated from a run of half the step) as −4.30 % at ε = 0.05 within the
+/// same bound, with a warning.
 #[test]
 fn richardson_extrapolated_model_forces_fit_the_step_converged_curve() {
     let dir = scratch("richardson");
@@ -303,6 +306,7 @@ fn richardson_extrapolated_model_forces_fit_the_step_converged_curve() {
     let toml = experiment(&dir, &[("converged", "5:5:5", false, "x")], 0.005);
     let plain = std::fs::read_to_string(&toml).unwrap();
     let start = [(Param::SigmaY0, 0.95 * ca.sigma_y0)];
+    let bound = (0.43 + 0.15) / 100.0;
     let mut fitted = Vec::new();
     for richardson in [false, true] {
         std::fs::write(&toml, plain.replace("step = 0.005", &format!("step = 0.005\nrichardson = {richardson}")))
@@ -329,9 +333,21 @@ fn richardson_extrapolated_model_forces_fit_the_step_converged_curve() {
         let json: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(out.join("fit.json")).unwrap()).unwrap();
         assert_eq!(json["richardson"], richardson);
+        if richardson {
+            assert!(json["step_error"].is_null(), "{}", json["step_error"]);
+        } else {
+            // The estimate F(0.005) / (2 F(0.0025) − F(0.005)) − 1 at the fit, against
+            // the deficit measured at CA's parameters, −4.30 % at ε = 0.05: within the
+            // same 0.43 % + 0.15 % (the extrapolation's error and the reference's).
+            let e = &json["step_error"];
+            let relative = e["relative"].as_f64().unwrap();
+            eprintln!("estimated step error {:+.3} % at strain {}", 100.0 * relative, e["strain"]);
+            assert_eq!(e["strain"].as_f64(), Some(0.05), "{e}");
+            assert!((relative + 0.0430).abs() <= bound, "{e}");
+            assert!(r.warnings.iter().any(|w| w.starts_with("the model's step error is -4.")), "{:?}", r.warnings);
+        }
         fitted.push(s);
     }
-    let bound = (0.43 + 0.15) / 100.0;
     assert!((fitted[1] / ca.sigma_y0 - 1.0).abs() <= bound, "extrapolated: {} MPa", fitted[1]);
     assert!((fitted[0] / ca.sigma_y0 - 1.0).abs() > bound, "one step size: {} MPa", fitted[0]);
     // A value that is not a boolean is a one-line error naming the file and key.
