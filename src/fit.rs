@@ -627,16 +627,24 @@ impl RunResponse {
     /// Scaled force of punch `axis` at dominant strain `e` (linear between steps,
     /// zero at zero strain); None beyond the last step.
     fn force_at(&self, axis: usize, e: f64) -> Option<f64> {
+        self.values_at(e, |_, f| Some(f[axis]))
+    }
+
+    /// `value(strain, forces)` of the run's steps, linear between them and zero
+    /// at zero strain, at dominant strain `e`; None beyond the last step, for a
+    /// failed run, or where `value` is None at a step it needs.
+    fn values_at(&self, e: f64, value: impl Fn(f64, &[f64; 3]) -> Option<f64>) -> Option<f64> {
         if self.failed.is_some() {
             return None;
         }
         let mut prev = (0.0, 0.0);
         for (s, f) in self.strain.iter().zip(&self.force) {
+            let v = value(*s, f)?;
             if *s >= e - 1e-12 {
                 let t = if *s > prev.0 { ((e - prev.0) / (s - prev.0)).clamp(0.0, 1.0) } else { 1.0 };
-                return Some(prev.1 + t * (f[axis] - prev.1));
+                return Some(prev.1 + t * (v - prev.1));
             }
-            prev = (*s, f[axis]);
+            prev = (*s, v);
         }
         None
     }
@@ -743,9 +751,9 @@ impl Model {
     /// The runs behind `material`'s forces: each curve's run ([`Model::key`]),
     /// then, with Richardson extrapolation, each curve's run of half the step
     /// (twice the steps, through the same strains and more).
-    fn keys(&self, exp: &Experiment, material: &MaterialParams) -> Vec<RunKey> {
+    fn keys(&self, exp: &Experiment, material: &MaterialParams, extrapolate: bool) -> Vec<RunKey> {
         let mut keys: Vec<RunKey> = (0..exp.curves.len()).map(|c| self.key(exp, c, material)).collect();
-        if self.richardson {
+        if extrapolate {
             let fine: Vec<RunKey> =
                 keys.iter().map(|k| RunKey { step: 0.5 * k.step, steps: 2 * k.steps, ..k.clone() }).collect();
             keys.extend(fine);
@@ -758,25 +766,31 @@ impl Model {
     /// Richardson extrapolation `2 F(step/2) − F(step)`. Backward Euler's step
     /// error is of first order (docs/verification.md, "Step accuracy"), so the
     /// combination cancels its leading term (docs/fit.md, "The model's step
-    /// error"). Both runs pass through every strain of the coarse one; between
-    /// those both are interpolated linearly.
-    fn scaled_force(&self, runs: &[Arc<RunResponse>], curve: usize, axis: usize, e: f64) -> Option<f64> {
-        let coarse = runs[curve].force_at(axis, e)?;
-        if self.richardson {
-            // One coarse run per curve first ([`Model::keys`]), then the fine ones.
-            let fine = runs[self.steps.len() + curve].force_at(axis, e)?;
-            Some(2.0 * fine - coarse)
-        } else {
-            Some(coarse)
+    /// error"). The extrapolation is formed at the coarse run's steps, where
+    /// the fine run has steps too, and is linear between them.
+    fn scaled_force(
+        &self,
+        runs: &[Arc<RunResponse>],
+        curve: usize,
+        axis: usize,
+        e: f64,
+        extrapolate: bool,
+    ) -> Option<f64> {
+        if !extrapolate {
+            return runs[curve].force_at(axis, e);
         }
+        // One coarse run per curve first ([`Model::keys`]), then the fine ones.
+        let fine = &runs[self.steps.len() + curve];
+        runs[curve].values_at(e, |s, f| Some(2.0 * fine.force_at(axis, s)? - f[axis]))
     }
 
     /// The model's step error at `material` ([`StepError`]), from one more run
     /// per curve, of half the step: `F(step)` against the Richardson value
-    /// `2 F(step/2) − F(step)`, which is within 0.43–0.67 % of the
-    /// step-converged forces on `coarse` (docs/fit.md, "The model's step
-    /// error"), where `F(step)` is 2.7–4.3 % below them. Each sample's error is
-    /// relative to its extrapolated force, floored at 2 % of that punch's
+    /// `2 F(step/2) − F(step)` at each step of the model's path up to the
+    /// curve's last sample, for every fitted punch. The extrapolation is within
+    /// 0.43–0.67 % of the step-converged forces on `coarse` (docs/fit.md, "The
+    /// model's step error"), where `F(step)` is 2.7–4.3 % below them. Each error
+    /// is relative to the extrapolated force, floored at 2 % of that punch's
     /// largest on the curve (as the relative weighting floors the measured
     /// force); the largest in magnitude is returned. None with `richardson`
     /// (its own error would need a quarter step), outside `Mode::Run`, or where
@@ -785,32 +799,30 @@ impl Model {
         if self.richardson || self.mode != Mode::Run {
             return None;
         }
-        let one = std::slice::from_ref(material);
-        let coarse = self.predict(exp, samples, one).pop()??;
-        self.richardson = true;
-        let extrapolated = self.predict(exp, samples, one).pop();
-        self.richardson = false;
-        let extrapolated = extrapolated??;
-        let peak = |s: &Sample| {
-            samples
-                .iter()
-                .zip(extrapolated.iter())
-                .filter(|(t, _)| t.curve == s.curve && t.axis == s.axis)
-                .fold(0.0, |m: f64, (_, f)| m.max(f.abs()))
-        };
-        samples
-            .iter()
-            .enumerate()
-            .map(|(i, s)| {
-                let reference = extrapolated[i].abs().max(0.02 * peak(s)).max(1e-300);
-                StepError {
-                    relative: (coarse[i] - extrapolated[i]) / reference,
-                    curve: exp.curves[s.curve].label.clone(),
-                    punch: ["x", "y", "z"][s.axis],
-                    strain: s.strain,
+        // Makes the runs of half the step.
+        self.predict_with(exp, samples, std::slice::from_ref(material), true).pop()??;
+        let keys = self.keys(exp, material, true);
+        let runs: Vec<Arc<RunResponse>> =
+            keys.iter().map(|k| self.cache.get(&k.file_name()).cloned()).collect::<Option<_>>()?;
+        let mut worst: Option<StepError> = None;
+        for (c, curve) in exp.curves.iter().enumerate() {
+            let reach = samples.iter().filter(|s| s.curve == c).fold(0.0, |m: f64, s| m.max(s.strain));
+            for &axis in &curve.punches {
+                let steps: Vec<(f64, f64, f64)> = (runs[c].strain.iter())
+                    .filter(|&&s| s <= reach * (1.0 + 1e-9))
+                    .map(|&s| Some((s, runs[c].force_at(axis, s)?, self.scaled_force(&runs, c, axis, s, true)?)))
+                    .collect::<Option<_>>()?;
+                let peak = steps.iter().fold(0.0, |m: f64, p| m.max(p.2.abs()));
+                for (strain, coarse, extrapolated) in steps {
+                    let relative = (coarse - extrapolated) / extrapolated.abs().max(0.02 * peak).max(1e-300);
+                    if worst.as_ref().is_none_or(|w| relative.abs() > w.relative.abs()) {
+                        let (curve, punch) = (curve.label.clone(), ["x", "y", "z"][axis]);
+                        worst = Some(StepError { relative, curve, punch, strain });
+                    }
                 }
-            })
-            .max_by(|a, b| a.relative.abs().total_cmp(&b.relative.abs()))
+            }
+        }
+        worst
     }
 
     /// Model forces (N) at every sample (`samples(exp)`) for each material; None
@@ -821,7 +833,19 @@ impl Model {
         samples: &[Sample],
         materials: &[MaterialParams],
     ) -> Vec<Option<DVector<f64>>> {
-        let keys: Vec<Vec<RunKey>> = materials.iter().map(|m| self.keys(exp, m)).collect();
+        self.predict_with(exp, samples, materials, self.richardson)
+    }
+
+    /// [`Model::predict`], with the forces extrapolated from two step sizes or
+    /// not as `extrapolate` says.
+    fn predict_with(
+        &mut self,
+        exp: &Experiment,
+        samples: &[Sample],
+        materials: &[MaterialParams],
+        extrapolate: bool,
+    ) -> Vec<Option<DVector<f64>>> {
+        let keys: Vec<Vec<RunKey>> = materials.iter().map(|m| self.keys(exp, m, extrapolate)).collect();
         // The round: every distinct run these materials need, in order; the runs
         // not in memory come from disk or are made. A shard's share is taken from
         // the whole round, so that every task of an array agrees on it whichever
@@ -906,7 +930,7 @@ impl Model {
                 let mut f = DVector::zeros(samples.len());
                 for (i, s) in samples.iter().enumerate() {
                     let r = exp.curves[s.curve].radius;
-                    f[i] = m.sigma_y0 * r * r * self.scaled_force(&runs, s.curve, s.axis, s.strain)?;
+                    f[i] = m.sigma_y0 * r * r * self.scaled_force(&runs, s.curve, s.axis, s.strain, extrapolate)?;
                 }
                 Some(f)
             })
@@ -1443,7 +1467,7 @@ pub fn fit(exp: &Experiment, opts: &FitOptions) -> Result<FitOutcome, FitError> 
     let path = opts.out.join("fit.json");
     write_atomic(&path, json.as_bytes()).map_err(|source| FitError::Io { path, source })?;
     // The fitted curves at every step of the final (coarse) runs.
-    let keys = model.keys(&exp, &material);
+    let keys = model.keys(&exp, &material, exp.richardson);
     let runs: Option<Vec<Arc<RunResponse>>> = keys.iter().map(|k| model.cache.get(&k.file_name()).cloned()).collect();
     let curves: Vec<Vec<(f64, [f64; 3])>> = (0..exp.curves.len())
         .map(|c| {
@@ -1451,7 +1475,8 @@ pub fn fit(exp: &Experiment, opts: &FitOptions) -> Result<FitOutcome, FitError> 
             let scale = material.sigma_y0 * r * r;
             let Some(runs) = &runs else { return Vec::new() };
             let at = |e: f64| -> Option<[f64; 3]> {
-                let f: [Option<f64>; 3] = std::array::from_fn(|axis| model.scaled_force(runs, c, axis, e));
+                let f: [Option<f64>; 3] =
+                    std::array::from_fn(|axis| model.scaled_force(runs, c, axis, e, exp.richardson));
                 Some([f[0]? * scale, f[1]? * scale, f[2]? * scale])
             };
             std::iter::once((0.0, [0.0; 3])).chain(runs[c].strain.iter().filter_map(|&e| Some((e, at(e)?)))).collect()

@@ -296,8 +296,9 @@ fn step_converged_curve(dir: &Path) {
 /// error of the extrapolation at these strains plus the reference's own
 /// uncertainty. Without the extrapolation σ_y0 lies outside that bound, and
 /// the fit reports the model's step error at its parameters (`step_error`,
-/// estimated from a run of half the step) as −4.30 % at ε = 0.05 within the
-/// same bound, with a warning.
+/// estimated from a run of half the step, the largest over the path's steps:
+/// measured −4.77 % at ε = 0.07), at least the −4.30 % measured at ε = 0.05
+/// less the same bound, with a warning.
 #[test]
 fn richardson_extrapolated_model_forces_fit_the_step_converged_curve() {
     let dir = scratch("richardson");
@@ -336,14 +337,17 @@ fn richardson_extrapolated_model_forces_fit_the_step_converged_curve() {
         if richardson {
             assert!(json["step_error"].is_null(), "{}", json["step_error"]);
         } else {
-            // The estimate F(0.005) / (2 F(0.0025) − F(0.005)) − 1 at the fit, against
-            // the deficit measured at CA's parameters, −4.30 % at ε = 0.05: within the
-            // same 0.43 % + 0.15 % (the extrapolation's error and the reference's).
+            // The estimate F(0.005) / (2 F(0.0025) − F(0.005)) − 1 at the fit, the
+            // largest over the path's steps to ε = 0.10: the deficit measured at
+            // CA's parameters is −4.30 % at ε = 0.05, one of those steps, so the
+            // estimate is at least that large less the same 0.43 % + 0.15 % (the
+            // extrapolation's error and the reference's), negative, and at a step.
             let e = &json["step_error"];
-            let relative = e["relative"].as_f64().unwrap();
-            eprintln!("estimated step error {:+.3} % at strain {}", 100.0 * relative, e["strain"]);
-            assert_eq!(e["strain"].as_f64(), Some(0.05), "{e}");
-            assert!((relative + 0.0430).abs() <= bound, "{e}");
+            let (relative, strain) = (e["relative"].as_f64().unwrap(), e["strain"].as_f64().unwrap());
+            eprintln!("estimated step error {:+.3} % at strain {strain}", 100.0 * relative);
+            assert!(relative <= -0.0430 + bound, "{e}");
+            let k = strain / 0.005;
+            assert!((k - k.round()).abs() < 1e-9 && (0.005..=0.1 + 1e-9).contains(&strain), "{e}");
             assert!(r.warnings.iter().any(|w| w.starts_with("the model's step error is -4.")), "{:?}", r.warnings);
         }
         fitted.push(s);
