@@ -623,30 +623,28 @@ pub struct RunResponse {
     pub displacements: Vec<(f64, Vec<f64>)>,
 }
 
-impl RunResponse {
-    /// Scaled force of punch `axis` at dominant strain `e` (linear between steps,
-    /// zero at zero strain); None beyond the last step.
-    fn force_at(&self, axis: usize, e: f64) -> Option<f64> {
-        self.values_at(e, |_, f| Some(f[axis]))
-    }
+/// A model curve: the dominant strain and the three scaled punch forces at each
+/// step of a run's path ([`Model::curves`]).
+type ModelCurve = Vec<(f64, [f64; 3])>;
 
-    /// `value(strain, forces)` of the run's steps, linear between them and zero
-    /// at zero strain, at dominant strain `e`; None beyond the last step, for a
-    /// failed run, or where `value` is None at a step it needs.
-    fn values_at(&self, e: f64, value: impl Fn(f64, &[f64; 3]) -> Option<f64>) -> Option<f64> {
-        if self.failed.is_some() {
-            return None;
+/// Force of punch `axis` on `curve` at dominant strain `e`, linear between
+/// steps and zero at zero strain; None beyond the last step.
+fn force_at(curve: &[(f64, [f64; 3])], axis: usize, e: f64) -> Option<f64> {
+    let mut prev = (0.0, 0.0);
+    for &(s, f) in curve {
+        if s >= e - 1e-12 {
+            let t = if s > prev.0 { ((e - prev.0) / (s - prev.0)).clamp(0.0, 1.0) } else { 1.0 };
+            return Some(prev.1 + t * (f[axis] - prev.1));
         }
-        let mut prev = (0.0, 0.0);
-        for (s, f) in self.strain.iter().zip(&self.force) {
-            let v = value(*s, f)?;
-            if *s >= e - 1e-12 {
-                let t = if *s > prev.0 { ((e - prev.0) / (s - prev.0)).clamp(0.0, 1.0) } else { 1.0 };
-                return Some(prev.1 + t * (v - prev.1));
-            }
-            prev = (*s, v);
-        }
-        None
+        prev = (s, f[axis]);
+    }
+    None
+}
+
+impl RunResponse {
+    /// The run's steps as a model curve; None for a failed run.
+    fn curve(&self) -> Option<ModelCurve> {
+        self.failed.is_none().then(|| self.strain.iter().copied().zip(self.force.iter().copied()).collect())
     }
 }
 
@@ -761,27 +759,39 @@ impl Model {
         keys
     }
 
-    /// The scaled model force of punch `axis` of curve `curve` at dominant
-    /// strain `e` from the runs of [`Model::keys`]: `F(step)`, or with
-    /// Richardson extrapolation `2 F(step/2) − F(step)`. Backward Euler's step
-    /// error is of first order (docs/verification.md, "Step accuracy"), so the
-    /// combination cancels its leading term (docs/fit.md, "The model's step
-    /// error"). The extrapolation is formed at the coarse run's steps, where
-    /// the fine run has steps too, and is linear between them.
-    fn scaled_force(
-        &self,
-        runs: &[Arc<RunResponse>],
-        curve: usize,
-        axis: usize,
-        e: f64,
-        extrapolate: bool,
-    ) -> Option<f64> {
-        if !extrapolate {
-            return runs[curve].force_at(axis, e);
-        }
-        // One coarse run per curve first ([`Model::keys`]), then the fine ones.
-        let fine = &runs[self.steps.len() + curve];
-        runs[curve].values_at(e, |s, f| Some(2.0 * fine.force_at(axis, s)? - f[axis]))
+    /// The runs of `keys` in memory, in order; None if one is not.
+    fn cached(&self, keys: &[RunKey]) -> Option<Vec<Arc<RunResponse>>> {
+        keys.iter().map(|k| self.cache.get(&k.file_name()).cloned()).collect()
+    }
+
+    /// Each curve's model curve at `material` (runs in memory, [`Model::keys`]):
+    /// the run's steps and forces, or with `extrapolate` the first-order
+    /// Richardson value `2 F(step/2) − F(step)` at those steps, where the run of
+    /// half the step has steps too. Backward Euler's step error is of first
+    /// order (docs/verification.md, "Step accuracy"), so the combination
+    /// cancels its leading term (docs/fit.md, "The model's step error").
+    /// Between steps a curve is linear ([`force_at`]). None where a run is
+    /// missing or failed.
+    fn curves(&self, exp: &Experiment, material: &MaterialParams, extrapolate: bool) -> Option<Vec<ModelCurve>> {
+        let runs = self.cached(&self.keys(exp, material, extrapolate))?;
+        let n = exp.curves.len();
+        (0..n)
+            .map(|c| {
+                let coarse = runs[c].curve()?;
+                if !extrapolate {
+                    return Some(coarse);
+                }
+                // One coarse run per curve first ([`Model::keys`]), then the fine ones.
+                let fine = runs[n + c].curve()?;
+                coarse
+                    .into_iter()
+                    .map(|(s, f)| {
+                        let g = [0, 1, 2].map(|axis| force_at(&fine, axis, s));
+                        Some((s, [2.0 * g[0]? - f[0], 2.0 * g[1]? - f[1], 2.0 * g[2]? - f[2]]))
+                    })
+                    .collect()
+            })
+            .collect()
     }
 
     /// The model's step error at `material` ([`StepError`]), from one more run
@@ -801,19 +811,17 @@ impl Model {
         }
         // Makes the runs of half the step.
         self.predict_with(exp, samples, std::slice::from_ref(material), true).pop()??;
-        let keys = self.keys(exp, material, true);
-        let runs: Vec<Arc<RunResponse>> =
-            keys.iter().map(|k| self.cache.get(&k.file_name()).cloned()).collect::<Option<_>>()?;
+        let (coarse, extrapolated) = (self.curves(exp, material, false)?, self.curves(exp, material, true)?);
         let mut worst: Option<StepError> = None;
         for (c, curve) in exp.curves.iter().enumerate() {
             let reach = samples.iter().filter(|s| s.curve == c).fold(0.0, |m: f64, s| m.max(s.strain));
+            // The steps up to the last sample; both curves have the same ones.
+            let steps: Vec<_> =
+                coarse[c].iter().zip(&extrapolated[c]).filter(|(p, _)| p.0 <= reach * (1.0 + 1e-9)).collect();
             for &axis in &curve.punches {
-                let steps: Vec<(f64, f64, f64)> = (runs[c].strain.iter())
-                    .filter(|&&s| s <= reach * (1.0 + 1e-9))
-                    .map(|&s| Some((s, runs[c].force_at(axis, s)?, self.scaled_force(&runs, c, axis, s, true)?)))
-                    .collect::<Option<_>>()?;
-                let peak = steps.iter().fold(0.0, |m: f64, p| m.max(p.2.abs()));
-                for (strain, coarse, extrapolated) in steps {
+                let peak = steps.iter().fold(0.0, |m: f64, (_, x)| m.max(x.1[axis].abs()));
+                for (p, x) in &steps {
+                    let (strain, coarse, extrapolated) = (p.0, p.1[axis], x.1[axis]);
                     let relative = (coarse - extrapolated) / extrapolated.abs().max(0.02 * peak).max(1e-300);
                     if worst.as_ref().is_none_or(|w| relative.abs() > w.relative.abs()) {
                         let (curve, punch) = (curve.label.clone(), ["x", "y", "z"][axis]);
@@ -922,15 +930,14 @@ impl Model {
                 self.cache.insert(r.key.file_name(), Arc::new(kept));
             }
         }
-        keys.iter()
-            .zip(materials)
-            .map(|(keys, m)| {
-                let runs: Vec<Arc<RunResponse>> =
-                    keys.iter().map(|k| self.cache.get(&k.file_name()).cloned()).collect::<Option<_>>()?;
+        materials
+            .iter()
+            .map(|m| {
+                let curves = self.curves(exp, m, extrapolate)?;
                 let mut f = DVector::zeros(samples.len());
                 for (i, s) in samples.iter().enumerate() {
                     let r = exp.curves[s.curve].radius;
-                    f[i] = m.sigma_y0 * r * r * self.scaled_force(&runs, s.curve, s.axis, s.strain, extrapolate)?;
+                    f[i] = m.sigma_y0 * r * r * force_at(&curves[s.curve], s.axis, s.strain)?;
                 }
                 Some(f)
             })
@@ -1467,19 +1474,13 @@ pub fn fit(exp: &Experiment, opts: &FitOptions) -> Result<FitOutcome, FitError> 
     let path = opts.out.join("fit.json");
     write_atomic(&path, json.as_bytes()).map_err(|source| FitError::Io { path, source })?;
     // The fitted curves at every step of the final (coarse) runs.
-    let keys = model.keys(&exp, &material, exp.richardson);
-    let runs: Option<Vec<Arc<RunResponse>>> = keys.iter().map(|k| model.cache.get(&k.file_name()).cloned()).collect();
-    let curves: Vec<Vec<(f64, [f64; 3])>> = (0..exp.curves.len())
+    let model_curves = model.curves(&exp, &material, exp.richardson);
+    let curves: Vec<ModelCurve> = (0..exp.curves.len())
         .map(|c| {
             let r = exp.curves[c].radius;
             let scale = material.sigma_y0 * r * r;
-            let Some(runs) = &runs else { return Vec::new() };
-            let at = |e: f64| -> Option<[f64; 3]> {
-                let f: [Option<f64>; 3] =
-                    std::array::from_fn(|axis| model.scaled_force(runs, c, axis, e, exp.richardson));
-                Some([f[0]? * scale, f[1]? * scale, f[2]? * scale])
-            };
-            std::iter::once((0.0, [0.0; 3])).chain(runs[c].strain.iter().filter_map(|&e| Some((e, at(e)?)))).collect()
+            let Some(points) = model_curves.as_ref().map(|m| &m[c]) else { return Vec::new() };
+            std::iter::once((0.0, [0.0; 3])).chain(points.iter().map(|&(e, f)| (e, f.map(|v| v * scale)))).collect()
         })
         .collect();
     let residuals: Vec<(usize, usize, f64, f64)> = samples
