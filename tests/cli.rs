@@ -26,7 +26,30 @@ fn rejects(args: &[&str], expected: &str, prefix: bool) {
         assert_eq!(lines[0], want, "{args:?}");
     }
     assert!(!out.join("run/summary.json").exists(), "{args:?}: a summary was written");
-    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// Requirement: a test's scratch directory (its run directories) is gone after
+/// the test passed, so repeated `cargo test` runs do not fill the temporary
+/// directory, and kept after it failed, as the evidence to read.
+#[test]
+fn a_passing_tests_scratch_directory_is_removed_and_a_failing_ones_kept() {
+    let passed = {
+        let dir = temp_dir("scratch-passing");
+        std::fs::write(dir.join("history.csv"), "step\n").unwrap();
+        dir.to_path_buf()
+    };
+    assert!(!passed.exists(), "{} is left behind", passed.display());
+    let mut failed = None;
+    let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        let dir = temp_dir("scratch-failing");
+        std::fs::write(dir.join("history.csv"), "step\n").unwrap();
+        failed = Some(dir.to_path_buf());
+        panic!("a failing test (expected by this test)");
+    }));
+    assert!(outcome.is_err());
+    let failed = failed.unwrap();
+    assert!(failed.join("history.csv").exists(), "{} was removed", failed.display());
+    std::fs::remove_dir_all(&failed).unwrap();
 }
 
 #[test]
@@ -222,7 +245,6 @@ fn plot_of_a_directory_without_history_is_rejected() {
             "error: {d}/history.csv: missing column 'displacement_x_mm' in the header (not a triaxfem history.csv?)"
         )
     );
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// Requirement (issue 5): with standard error piped (not a terminal) a run prints
@@ -252,7 +274,6 @@ fn piped_progress_is_one_line_per_step() {
             || l == lines.last().unwrap()),
         "{stderr}"
     );
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -282,7 +303,6 @@ fn broken_or_foreign_meshes_are_rejected_naming_the_file() {
             "{args:?}"
         );
     }
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// Requirement (bad input): an output directory that cannot be made (below a
@@ -302,7 +322,6 @@ fn unwritable_output_directory_is_rejected_before_any_work() {
     let (code, _, stderr) = triaxfem(&["--ratio", "5:5:2", "--mesh", "coarse", "--out", &f]);
     assert_eq!(code, 2, "{stderr}");
     assert_eq!(stderr.trim(), format!("error: output directory {f}: exists and is not a directory"));
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -356,7 +375,6 @@ fn a_short_run_writes_a_self_describing_directory() {
     assert_eq!(code, 0, "{stderr}");
     let summary = read_summary(Path::new(&off));
     assert!(summary["inputs"]["step_tol"].is_null(), "{}", summary["inputs"]);
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// Run triaxfem with `args`, read the first `N` bytes of its standard output
@@ -419,7 +437,6 @@ fn a_closed_pipe_on_standard_error_does_not_stop_a_run() {
         assert_eq!(summary["completed"], true);
         assert!(summary["counters"]["load_steps"].as_u64().unwrap() >= 5, "more lines followed the first");
     }
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// Requirement: a run's directory says why its steps were cut back. Forced by a
@@ -452,7 +469,6 @@ fn a_runs_summary_lists_its_failed_attempts_and_their_causes() {
     let last = attempts.last().unwrap()["reason"].as_str().unwrap();
     let warning = stderr.lines().find(|l| l.starts_with("warning: step 1 ")).expect("a cutback warning");
     assert!(warning.ends_with(&format!("last cause: {last}")), "{warning}");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// Requirement (issue 17): a packing run's directory speaks of its packing: the
@@ -500,7 +516,6 @@ fn a_packing_run_describes_its_packing() {
         .expect("a surface snapshot");
     let vtu = std::fs::read_to_string(surface.path()).unwrap();
     assert!(vtu.contains("Name=\"contact_pressure_111\"") && !vtu.contains("Name=\"contact_pressure_011\""));
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// Requirement: Ctrl-C (SIGINT) ends a run after the step in progress; the
@@ -533,7 +548,6 @@ fn interrupt_keeps_the_history_and_marks_the_run_incomplete() {
     assert_eq!(summary["counters"]["load_steps"].as_u64().unwrap() as usize, rows);
     assert!(rows >= 2 && (summary["final"]["relative_density"].as_f64().unwrap()) < 0.95);
     assert!(out.join("checkpoint.bin").exists(), "an interrupted run leaves a checkpoint to resume from");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// Requirement (issue 9): a run killed outright (SIGKILL, no chance to clean up)
@@ -638,7 +652,6 @@ fn a_killed_run_resumes_to_the_same_history() {
     std::fs::write(killed.join("checkpoint.bin"), b"solid cube").unwrap();
     let (_, _, stderr) = triaxfem(&["--resume", &k]);
     assert_eq!(stderr.trim(), format!("error: checkpoint {k}/checkpoint.bin: not a triaxfem checkpoint (bad magic)"));
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// Requirement (issue 18, bad input): `triaxfem fit` rejects a malformed curve
@@ -679,7 +692,6 @@ fn bad_fit_inputs_are_rejected() {
     assert_eq!(code, 2, "{stderr}");
     // The whole of stderr is the one line: the error comes before the banner.
     assert_eq!(stderr.trim(), format!("error: output directory {file}: exists and is not a directory"));
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// Requirement (issue 18, `--emit slurm`): the fit writes a job array for its
@@ -708,7 +720,6 @@ fn fit_emits_a_job_array_for_its_next_round() {
     let command = script.lines().last().unwrap();
     assert!(command.contains(" fit ") && !command.contains("--emit"), "{command}");
     assert_eq!(std::fs::read_dir(dir.join("fit/runs")).unwrap().count(), 0, "no run is made");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// Requirement: more threads than the process can start (`--threads`, `--jobs`,
@@ -777,7 +788,6 @@ fn thread_counts_beyond_what_a_process_can_start_are_rejected() {
         assert_eq!(stderr.trim(), message, "{args:?}");
     }
     assert!(!dir.join("study").exists(), "the rejected sweep made its directory");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// Requirement: a count of threads, jobs or shards of 0 is a one-line input

@@ -1,6 +1,8 @@
 //! The documentation's sample runs are real (issue 5): every `$ triaxfem …` line of
 //! `docs/cli.md` is run, in order, in a fresh directory, and must exit 0.
 
+mod common;
+
 use std::process::Command;
 
 #[test]
@@ -8,9 +10,7 @@ fn every_sample_run_in_the_cli_docs_succeeds() {
     let doc = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/docs/cli.md")).unwrap();
     let samples: Vec<&str> = doc.lines().filter_map(|l| l.strip_prefix("$ triaxfem ")).collect();
     assert!(samples.len() >= 6, "the sample block is missing: {samples:?}");
-    let dir = std::env::temp_dir().join(format!("triaxfem-docs-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = common::temp_dir("docs-samples");
     for sample in &samples {
         // The samples use no quoting, so whitespace splitting is the shell's parse.
         let args: Vec<&str> = sample.split_whitespace().collect();
@@ -33,5 +33,4 @@ fn every_sample_run_in_the_cli_docs_succeeds() {
     ] {
         assert!(dir.join(file).exists(), "{file} missing");
     }
-    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -1,6 +1,10 @@
 //! `triaxfem fit`: material parameters recovered from measured curves.
 
+mod common;
+
 use std::path::{Path, PathBuf};
+
+use common::TempDir;
 
 use triaxfem::config::{LoadRatio, MaterialParams};
 use triaxfem::fit::{self, Experiment, FitOptions, FitOutcome, FitReport, Mode, Noise, Param};
@@ -55,11 +59,8 @@ fn experiment(dir: &Path, curves: &[(&str, &str, bool, &str)], step: f64) -> Pat
     path
 }
 
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("triaxfem-fit-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+fn scratch(name: &str) -> TempDir {
+    TempDir::new("fit", name)
 }
 
 fn options(out: &Path, params: &[Param], start: &[(Param, f64)], fix: &[(Param, f64)]) -> FitOptions {

@@ -1,15 +1,8 @@
 //! The material-point driver and material files on the command line (issue 3).
 
-use std::process::Command;
+mod common;
 
-fn triaxfem(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_triaxfem")).args(args).output().expect("runs");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into(),
-        String::from_utf8_lossy(&out.stderr).into(),
-    )
-}
+use common::{temp_dir, triaxfem};
 
 /// Requirement: `triaxfem material --path uniaxial` writes a CSV whose last row is
 /// the closed-form perfectly plastic uniaxial state: σ_xx = −σ_y0, lateral stresses
@@ -36,8 +29,7 @@ fn material_driver_writes_the_uniaxial_path() {
 /// key is a one-line error naming the file.
 #[test]
 fn material_files_are_read_and_checked() {
-    let dir = std::env::temp_dir().join(format!("triaxfem-mat-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = temp_dir("material-files");
     let good = dir.join("soft.toml");
     std::fs::write(&good, "name = \"soft\"\nbase = \"ca\"\nsigma_y0 = 20.0\nk = 0.0\n").unwrap();
     let (code, stdout, stderr) =
@@ -65,7 +57,6 @@ fn material_files_are_read_and_checked() {
     let (code, _, stderr) = triaxfem(&["material", "--material-file", bad.to_str().unwrap()]);
     assert_eq!(code, 2);
     assert_eq!(stderr.trim(), "error: invalid material: nu = 0.7 (ν must be in [−0.999, 0.499999])");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// Requirement: a strain or a step count out of range is a one-line error naming

@@ -63,7 +63,6 @@ fn a_run_leaves_the_four_plots_as_valid_svg_and_png() {
     assert_eq!(runs[0].fractions, [1.0, 1.0, 0.4]);
     assert_eq!(runs[0].radius, Some(MaterialParams::preset("ca").unwrap().radius));
     assert_eq!(plot_runs(&runs, &again).unwrap().len(), 8);
-    let _ = std::fs::remove_dir_all(&out);
 }
 
 /// Requirement (issue 5): plotting a directory with a missing or malformed
@@ -105,7 +104,6 @@ fn plotting_a_missing_or_malformed_history_fails_clearly() {
     std::fs::write(dir.join("summary.json"), "{ not json").unwrap();
     let err = RunData::load(&dir).unwrap_err().to_string();
     assert!(err.contains("summary.json: not JSON"), "{err}");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// Requirement: `history.csv` reads back exactly (full-precision values).
@@ -115,7 +113,6 @@ fn history_reads_back_exactly() {
     let result = execute(&small_run(&out, VtkOutput::Off), |_, _, _| true).unwrap();
     let back = read_history(&out.join("history.csv")).unwrap();
     assert_eq!(history_csv(&back), history_csv(&result.history));
-    let _ = std::fs::remove_dir_all(&out);
 }
 
 /// A minimal reader of the ASCII VTU files: piece sizes and every data array by name.
@@ -236,7 +233,6 @@ fn vtu_fields_read_back_with_the_mesh_sizes_and_the_solver_values() {
     let (c, p) = &s.arrays["contact_pressure_xyz"];
     assert_eq!((*c, p.len()), (3, 3 * s.cells));
     assert!(p.iter().all(|&x| x >= 0.0), "no tensile contact pressure");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// Requirement (issue 5): `--vtk every=N` writes every N-th step and the final one,
@@ -261,5 +257,4 @@ fn vtk_series_lists_every_nth_step_and_the_last() {
             assert!(out.join(&f).exists(), "{f} listed but missing");
         }
     }
-    let _ = std::fs::remove_dir_all(&out);
 }

@@ -1,7 +1,7 @@
 //! Helpers shared by the integration tests.
 #![allow(dead_code)]
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 /// Run the `triaxfem` binary: (exit code, stdout, stderr).
@@ -21,12 +21,59 @@ pub fn read_summary(dir: &std::path::Path) -> serde_json::Value {
     serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
-/// A fresh, empty directory unique to this test process and `name`.
-pub fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("triaxfem-test-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+/// A test's scratch directory: fresh and empty when made, removed with what
+/// the test wrote into it when the guard drops after the test passed, and kept
+/// when the test panicked, so that a failure's run directories can be read.
+pub struct TempDir(PathBuf);
+
+impl TempDir {
+    /// `triaxfem-<prefix>-<pid>-<n>-<name>` under the system's temporary
+    /// directory, `n` counting the directories this test process made: unique
+    /// even where tests running in parallel threads share a helper and its
+    /// `name`. Emptied if an earlier process of the same id left it.
+    pub fn new(prefix: &str, name: &str) -> Self {
+        static MADE: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+        let n = MADE.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let d = std::env::temp_dir().join(format!("triaxfem-{prefix}-{}-{n}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap_or_else(|e| panic!("{}: {e}", d.display()));
+        TempDir(d)
+    }
+}
+
+impl std::ops::Deref for TempDir {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl AsRef<Path> for TempDir {
+    fn as_ref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl AsRef<std::ffi::OsStr> for TempDir {
+    fn as_ref(&self) -> &std::ffi::OsStr {
+        self.0.as_os_str()
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            eprintln!("kept the failed test's directory {}", self.0.display());
+        } else {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+}
+
+/// A fresh, empty scratch directory of its own ([`TempDir`]: removed after a
+/// passing test).
+pub fn temp_dir(name: &str) -> TempDir {
+    TempDir::new("test", name)
 }
 
 /// The committed fixture `tests/fixtures/<name>` (docs/architecture.md, "Invariants the tests guard").
