@@ -105,19 +105,19 @@ fn one_substep() -> usize {
 
 /// The most return-map sub-steps a run takes (`--substeps`).
 pub const MAX_SUBSTEPS: usize = 64;
-// `check_substeps`'s message names the bound.
+// `SUBSTEPS_RANGE` names the bound.
 const _: () = assert!(MAX_SUBSTEPS == 64);
+
+/// Why a sub-step count is refused, the same words for the run's option and a
+/// study's entry.
+pub const SUBSTEPS_RANGE: &str = "must be in 1..=64 (1: backward Euler over the whole step)";
 
 /// `n` if it is a valid `--substeps` (1 to [`MAX_SUBSTEPS`]), else the
 /// option's one-line error.
 pub fn check_substeps(n: usize) -> Result<usize, InputError> {
     match n {
         1..=MAX_SUBSTEPS => Ok(n),
-        _ => Err(InputError::Option {
-            name: "substeps",
-            value: n.to_string(),
-            why: "must be in 1..=64 (1: backward Euler over the whole step)",
-        }),
+        _ => Err(InputError::Option { name: "substeps", value: n.to_string(), why: SUBSTEPS_RANGE }),
     }
 }
 

@@ -306,10 +306,7 @@ impl Study {
             .map(|n| {
                 crate::run::check_substeps(n).map_err(|_| StudyError::Entry {
                     entry: format!("substeps = {n}"),
-                    why: format!(
-                        "1 to {} return-map sub-steps (1: backward Euler over the whole step)",
-                        crate::run::MAX_SUBSTEPS
-                    ),
+                    why: crate::run::SUBSTEPS_RANGE.into(),
                 })
             })
             .transpose()?;

@@ -74,7 +74,7 @@ fn invalid_study_definitions_fail_before_any_case_starts() {
         (vec!["--max-strain", "2"], "study case 5-5-2-ca-coarse: invalid option --max-strain 2: must be in (0, 1)".into()),
         (vec!["--packing", "hcp"], "invalid study entry 'packing hcp': unknown packing 'hcp' (choose sc, bcc or fcc)".into()),
         (vec!["--contact-points", "4"], "invalid study entry 'contact_points = 4': 3 or 6 contact points per face".into()),
-        (vec!["--substeps", "0"], "invalid study entry 'substeps = 0': 1 to 64 return-map sub-steps (1: backward Euler over the whole step)".into()),
+        (vec!["--substeps", "0"], "invalid study entry 'substeps = 0': must be in 1..=64 (1: backward Euler over the whole step)".into()),
         (vec!["--shard", "4/3"], "invalid option --shard '4/3': expected i/n with 1 ≤ i ≤ n".into()),
         (vec!["--study", &bad_file], format!("study file {bad_file}: line 3, column 1: unknown field `steeps`, expected one of `ratios`, `materials`, `meshes`, `packings`, `set`, `until_density`, `max_strain`, `max_force`, `steps`, `max_step`, `step_tol`, `contact_points`, `substeps`, `unconfined`, `vtk`")),
     ];
@@ -97,7 +97,6 @@ fn invalid_study_definitions_fail_before_any_case_starts() {
     let (code, _, stderr) = triaxfem(&["sweep", "--mesh", "/nonexistent/octant.msh", "--ratio", "5:5:2"]);
     assert_eq!(code, 2);
     assert!(stderr.starts_with("error: mesh /nonexistent/octant.msh: cannot read:"), "{stderr}");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// Requirement (issue 17): `--packing` lists multiply the study like any other
@@ -169,7 +168,10 @@ fn substeps_apply_to_every_case_with_the_runs_default() {
     assert_eq!(counts(Some(64)), [64; 2]);
     for bad in [0, 65] {
         let Err(err) = two_ratios(def(Some(bad))) else { panic!("{bad} sub-steps are rejected") };
-        assert!(err.to_string().starts_with(&format!("invalid study entry 'substeps = {bad}': 1 to 64")), "{err}");
+        assert!(
+            err.to_string().starts_with(&format!("invalid study entry 'substeps = {bad}': must be in 1..=64")),
+            "{err}"
+        );
     }
     let dir = temp_dir("sweep-substeps");
     let path = dir.join("study.toml");
@@ -182,7 +184,6 @@ fn substeps_apply_to_every_case_with_the_runs_default() {
         Some(4),
         "the file's count where the command line gives none"
     );
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// Requirement (issue 16, error-controlled steps by default): a study's cases
@@ -365,7 +366,6 @@ fn the_runner_with_two_workers_starts_the_smallest_case_last() {
     first_two.sort();
     assert_eq!(first_two, ["5-4-3-ca-coarse", "5-5-2-ca-coarse"]);
     assert_eq!(started[2], "5-5-5-ca-coarse");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 fn sweep_csv(dir: &Path) -> String {
@@ -504,5 +504,4 @@ fn sweeps_resume_after_a_kill_and_shards_merge_to_the_same_results() {
     let (code, _, stderr) = triaxfem(&study_args(&sharded_s, &["merge"]));
     assert_eq!(code, 0, "{stderr}");
     assert_eq!(sweep_csv(&sharded), reference, "merged shards differ from one run");
-    let _ = std::fs::remove_dir_all(&dir);
 }
