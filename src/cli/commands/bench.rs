@@ -46,9 +46,11 @@ pub fn bench(a: &BenchArgs) -> CliResult {
         config.validate().map_err(CliError::input)?;
         note!("bench: {ratio} on {mesh} ...");
         let t0 = Instant::now();
-        let r = execute(&config, |_, _, _| true).map_err(|e| run_error(&e))?;
+        let r = execute(&config, |_, _, _| true);
         let wall = t0.elapsed().as_secs_f64();
+        // The case's run directory is scratch, whether the run succeeded or not.
         let _ = std::fs::remove_dir_all(&dir);
+        let r = r.map_err(|e| run_error(&e))?;
         let t = r.timing;
         let c = r.counters;
         let last = r.history.last().copied();
