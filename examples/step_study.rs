@@ -28,14 +28,16 @@
 //! points on each curved face instead of three (`contact::FaceRule`),
 //! `--line-search=residual|energy` sets Newton's line search
 //! (`solver::settings::LineSearch`), `--substeps=N` integrates the flow in N
-//! return-map sub-steps where a point flows (`SolverSettings::substeps`), and
-//! the phase times are printed at the end.
+//! return-map sub-steps where a point flows (`SolverSettings::substeps`),
+//! `--flow=midpoint` integrates each step's flow with the midpoint rule
+//! (`SolverSettings::flow`), and the phase times are printed at the end.
 //!
 //! Prints `strain,fx,fy,fz,steps_since_last` (whole-particle forces, N) at each
 //! study strain, then the step count and counters on standard error.
 
 use triaxfem::config::{LoadRatio, MaterialParams};
 use triaxfem::contact::FaceRule;
+use triaxfem::material::FlowRule;
 use triaxfem::solver::settings::LineSearch;
 use triaxfem::solver::stepper::{Outcome, Simulation, SolverSettings, StopCriteria};
 
@@ -102,6 +104,11 @@ fn main() {
             Some(None) => fail(format!("--contact-points={}: 3 or 6", contact_points.unwrap_or_default())),
         },
         substeps: or_exit(triaxfem::run::check_substeps(count("--substeps=", 1)), "--substeps"),
+        flow: match value("--flow=") {
+            None | Some("backward-euler") => FlowRule::BackwardEuler,
+            Some("midpoint") => FlowRule::Midpoint,
+            Some(other) => fail(format!("--flow={other}: backward-euler or midpoint")),
+        },
         ..defaults
     };
     // Error-controlled steps come with their own Newton tolerances (as in a run);

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use crate::config::{fmt_num, InputError, LoadRatio, MaterialParams, PathSpec};
 use crate::contact::FaceRule;
-use crate::material::J2Hencky;
+use crate::material::{FlowRule, J2Hencky};
 use crate::mesh::{Mesh, MeshError, MeshErrorKind};
 use crate::output::checkpoint::{self, CheckpointError};
 use crate::output::plot::{plot_runs, PlotError, RunData};
@@ -97,6 +97,10 @@ pub struct RunConfig {
     /// over the whole step; `SolverSettings::substeps`).
     #[serde(default = "one_substep")]
     pub substeps: usize,
+    /// The flow rule of a step (`--flow`; runs recorded before the option
+    /// integrated by backward Euler; `SolverSettings::flow`).
+    #[serde(default)]
+    pub flow: FlowRule,
 }
 
 fn one_substep() -> usize {
@@ -223,6 +227,7 @@ impl RunConfig {
             symmetry: SolverSettings::default().symmetry,
             contact_rule: FaceRule::Three,
             substeps: SolverSettings::default().substeps,
+            flow: SolverSettings::default().flow,
         }
     }
 
@@ -296,6 +301,13 @@ impl RunConfig {
             });
         }
         check_substeps(self.substeps)?;
+        if self.flow == FlowRule::Midpoint && self.substeps > 1 {
+            return Err(InputError::Option {
+                name: "flow",
+                value: "midpoint".into(),
+                why: "takes no --substeps (the midpoint rule integrates the whole step)",
+            });
+        }
         if let Some(tol) = self.step_tol {
             if !(tol > 0.0 && tol <= 1.0) {
                 return Err(InputError::Option {
@@ -474,6 +486,7 @@ pub fn execute_from(
         fresh_factor_every: config.checkpoint_every,
         contact_rule: config.contact_rule,
         substeps: config.substeps,
+        flow: config.flow,
         ..Default::default()
     };
     let settings = match config.step_tol {
@@ -613,6 +626,7 @@ pub fn inputs_json(config: &RunConfig) -> serde_json::Value {
         "symmetry": config.symmetry,
         "contact_rule": config.contact_rule,
         "substeps": config.substeps,
+        "flow": config.flow,
     })
 }
 

@@ -73,6 +73,9 @@ pub struct StudyDefinition {
     /// Return-map sub-steps per case, 1 to 64 (`RunConfig::substeps`); none
     /// given: the run's default, 1.
     pub substeps: Option<usize>,
+    /// The flow rule of every case, `"backward-euler"` or `"midpoint"`
+    /// (`RunConfig::flow`); none given: the run's default, backward Euler.
+    pub flow: Option<crate::material::FlowRule>,
     #[serde(default)]
     pub unconfined: bool,
     pub vtk: Option<String>,
@@ -140,6 +143,7 @@ impl StudyDefinition {
             step_tol: self.step_tol.or(file.step_tol),
             contact_points: self.contact_points.or(file.contact_points),
             substeps: self.substeps.or(file.substeps),
+            flow: self.flow.or(file.flow),
             unconfined: self.unconfined || file.unconfined,
             vtk: self.vtk.or(file.vtk),
         }
@@ -358,6 +362,7 @@ impl Study {
                             packing,
                             contact_rule,
                             substeps: substeps.unwrap_or(defaults.substeps),
+                            flow: def.flow.unwrap_or(defaults.flow),
                             ..defaults
                         };
                         config.validate().map_err(|source| StudyError::Case { case: name.clone(), source })?;

@@ -175,6 +175,13 @@ fn bad_numeric_options_are_rejected() {
             false,
         );
     }
+    // The midpoint flow rule integrates the whole step: no sub-steps with it.
+    rejects(
+        &["--ratio", "5:5:2", "--flow", "midpoint", "--substeps", "4"],
+        "invalid option --flow midpoint: takes no --substeps (the midpoint rule integrates the whole step)",
+        false,
+    );
+    rejects(&["--ratio", "5:5:2", "--flow", "radial"], "invalid value 'radial' for '--flow <FLOW>'", true);
     // Error-controlled steps are the default; `off` turns them off, any other
     // text is rejected naming the choices.
     rejects(

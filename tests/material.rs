@@ -31,29 +31,41 @@ fn drive(mat: &J2Hencky, f_end: &Matrix3<f64>, steps: usize) -> J2State {
 /// of P (h = 1e-7 on F: truncation ~h² |P'''| and round-off ~1e-16 |P| / h, both
 /// below 1e-7 of |A| here), relative to the largest tangent entry.
 fn tangent_error(mat: &J2Hencky, f: &Matrix3<f64>, st: &J2State) -> f64 {
-    let r = mat.update(f, st, true).unwrap();
+    let tangent = mat.update(f, st, true).unwrap().tangent;
+    tangents_error(f, |f| mat.update(f, st, false).unwrap().first_piola, &[&tangent])[0]
+}
+
+/// For each of `tangents`, its largest difference from central differences of
+/// `stress` (P as a function of F) at `f`, relative to its largest entry
+/// (h = 1e-7 as above).
+fn tangents_error(
+    f: &Matrix3<f64>,
+    stress: impl Fn(&Matrix3<f64>) -> Matrix3<f64>,
+    tangents: &[&[[f64; 9]; 9]],
+) -> Vec<f64> {
     let h = 1e-7;
-    let mut max_a: f64 = 0.0;
-    let mut max_err: f64 = 0.0;
+    let mut max_a = vec![0.0f64; tangents.len()];
+    let mut max_err = vec![0.0f64; tangents.len()];
     for k in 0..3 {
         for l in 0..3 {
             let mut fp = *f;
             let mut fm = *f;
             fp[(k, l)] += h;
             fm[(k, l)] -= h;
-            let pp = mat.update(&fp, st, false).unwrap().first_piola;
-            let pm = mat.update(&fm, st, false).unwrap().first_piola;
+            let (pp, pm) = (stress(&fp), stress(&fm));
             for i in 0..3 {
                 for j in 0..3 {
                     let fd = (pp[(i, j)] - pm[(i, j)]) / (2.0 * h);
-                    let a = r.tangent[3 * i + j][3 * k + l];
-                    max_a = max_a.max(a.abs());
-                    max_err = max_err.max((fd - a).abs());
+                    for (t, a) in tangents.iter().enumerate() {
+                        let a = a[3 * i + j][3 * k + l];
+                        max_a[t] = max_a[t].max(a.abs());
+                        max_err[t] = max_err[t].max((fd - a).abs());
+                    }
                 }
             }
         }
     }
-    max_err / max_a
+    max_err.iter().zip(&max_a).map(|(e, a)| e / a).collect()
 }
 
 /// Requirement: tangent = central FD of the stress to ≤ 1e-6 relative in the
@@ -226,4 +238,117 @@ fn inverted_point_is_a_typed_failure() {
         mat.update(&f, &J2State::default(), true),
         Err(triaxfem::material::MaterialFailure::NonPositiveJ { .. })
     ));
+}
+
+/// A path whose deviatoric direction turns: compression along x with lateral
+/// expansion, and shears in the (x, y) and (y, z) planes growing with t².
+fn turning_path(t: f64) -> Matrix3<f64> {
+    let a = Matrix3::from_diagonal(&Vector3::new(-0.06, 0.02, 0.03));
+    let b = Matrix3::new(0.0, 0.04, 0.0, 0.04, 0.0, 0.03, 0.0, 0.03, 0.0);
+    Matrix3::identity() + a * t + b * (t * t)
+}
+
+/// The Kirchhoff stress at the end of `path` (t from 0 to 1) integrated in
+/// `steps` equal steps, by the midpoint rule or by backward Euler.
+fn integrate(mat: &J2Hencky, path: impl Fn(f64) -> Matrix3<f64>, steps: usize, midpoint: bool) -> Matrix3<f64> {
+    let (mut st, mut fc, mut tau) = (J2State::default(), Matrix3::identity(), Matrix3::zeros());
+    for i in 1..=steps {
+        let f = path(i as f64 / steps as f64);
+        let r = match midpoint {
+            true => mat.update_midpoint(&f, &fc, &st, false),
+            false => mat.update(&f, &st, false),
+        };
+        let r = r.unwrap();
+        (st, fc, tau) = (r.state, f, r.kirchhoff);
+    }
+    tau
+}
+
+/// Requirement (the midpoint flow rule, issue 16): on a strain path whose flow
+/// direction turns, the midpoint rule's error falls with the square of the
+/// step and backward Euler's with the step. The observed orders between 16,
+/// 32 and 64 steps, against the midpoint rule at 8 192 steps: measured 1.995
+/// and 1.993 (midpoint), 1.03 and 1.02 (backward Euler); each must be within
+/// 0.1 of its method's order. Both converge to the same solution: backward
+/// Euler at 8 192 steps is within 6e-6 of the reference (measured 5.9e-6,
+/// its own first-order error there).
+#[test]
+fn the_midpoint_rule_is_second_order_and_backward_euler_first_order_on_a_turning_path() {
+    let mat = ca();
+    let reference = integrate(&mat, turning_path, 8192, true);
+    let error =
+        |steps, midpoint| (integrate(&mat, turning_path, steps, midpoint) - reference).norm() / reference.norm();
+    for (midpoint, order) in [(true, 2.0), (false, 1.0)] {
+        let e: Vec<f64> = [16, 32, 64].iter().map(|&n| error(n, midpoint)).collect();
+        for w in e.windows(2) {
+            let p = (w[0] / w[1]).log2();
+            assert!((p - order).abs() <= 0.1, "midpoint {midpoint}: order {p:.3} from {:.3e} / {:.3e}", w[0], w[1]);
+        }
+    }
+    assert!(error(8192, false) <= 6e-6, "backward Euler at 8192 steps: {:.2e}", error(8192, false));
+}
+
+/// Requirement: along a radial path (log strains proportional, fixed principal
+/// axes) the midpoint direction is the radial return's, so the midpoint rule
+/// gives backward Euler's stress and state to round-off, step by step.
+#[test]
+fn the_midpoint_rule_is_the_radial_return_on_a_radial_path() {
+    let mat = ca();
+    let radial = |t: f64| Matrix3::from_diagonal(&Vector3::new((-0.08 * t).exp(), (0.04 * t).exp(), (0.04 * t).exp()));
+    let (mut mid, mut be, mut fc) = (J2State::default(), J2State::default(), Matrix3::identity());
+    let mut plastic_steps = 0;
+    for i in 1..=20 {
+        let f = radial(i as f64 / 20.0);
+        let (a, b) = (mat.update_midpoint(&f, &fc, &mid, false).unwrap(), mat.update(&f, &be, false).unwrap());
+        assert!((a.kirchhoff - b.kirchhoff).norm() <= 1e-11 * b.kirchhoff.norm(), "step {i}");
+        assert!((a.state.eqps - b.state.eqps).abs() <= 1e-13, "step {i}");
+        plastic_steps += b.plastic as usize;
+        (mid, be, fc) = (a.state, b.state, f);
+    }
+    assert!(plastic_steps >= 10, "{plastic_steps} plastic steps");
+}
+
+/// Requirement: the midpoint rule's tangent (its own update's derivative with
+/// `n ⊗ n` for the consistent `n ⊗ v`, and the step's rotation and the
+/// yield-entry point held fixed) is major-symmetric, and close to central
+/// differences of the midpoint stress: measured 7.1e-4 relative on a radial
+/// path and 2.3e-3 on the turning one, where backward Euler's tangent is 3.2e-2
+/// and 3.7e-2 off (46 and 16 times farther). Bounds: twice the larger
+/// measurement, and ten times closer than backward Euler's tangent.
+#[test]
+fn the_midpoint_tangent_is_symmetric_and_close_to_finite_differences() {
+    let mat = ca();
+    let radial = |t: f64| Matrix3::from_diagonal(&Vector3::new((-0.06 * t).exp(), (0.03 * t).exp(), (0.03 * t).exp()));
+    for (name, path, midpoint_history) in
+        [("radial", &radial as &dyn Fn(f64) -> Matrix3<f64>, false), ("turning", &turning_path, true)]
+    {
+        let n = 10;
+        let mut st = J2State::default();
+        for i in 1..n {
+            let (f, fc) = (path(i as f64 / n as f64), path((i - 1) as f64 / n as f64));
+            st = match midpoint_history {
+                true => mat.update_midpoint(&f, &fc, &st, false),
+                false => mat.update(&f, &st, false),
+            }
+            .unwrap()
+            .state;
+        }
+        let (f, fc) = (path(1.0), path((n - 1) as f64 / n as f64));
+        let r = mat.update_midpoint(&f, &fc, &st, true).unwrap();
+        let be = mat.update(&f, &st, true).unwrap();
+        assert!(r.plastic, "{name}");
+        let max = r.tangent.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
+        for a in 0..9 {
+            for b in 0..a {
+                let sym = (r.tangent[a][b] - r.tangent[b][a]).abs();
+                assert!(sym <= 1e-12 * max, "{name}: A not major-symmetric at ({a}, {b}), {sym:.2e}");
+            }
+        }
+        let stress = |f: &Matrix3<f64>| mat.update_midpoint(f, &fc, &st, false).unwrap().first_piola;
+        let errors = tangents_error(&f, stress, &[&r.tangent, &be.tangent]);
+        let (err, err_be) = (errors[0], errors[1]);
+        eprintln!("{name}: midpoint tangent {err:.2e} from FD, backward Euler's {err_be:.2e}");
+        assert!(err <= 4.6e-3, "{name}: {err:.2e}");
+        assert!(err * 10.0 <= err_be, "{name}: {err:.2e} against backward Euler's {err_be:.2e}");
+    }
 }

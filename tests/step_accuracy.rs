@@ -256,3 +256,41 @@ fn resumes_bit_identically(base: SolverSettings) -> Vec<triaxfem::solver::steppe
     assert_eq!(errors(&resumed), errors(&whole));
     whole.history
 }
+
+/// Requirement (issue 16, step accuracy within 0.5 % at the default's cost):
+/// the midpoint flow rule (`--flow midpoint`) at the default tolerance
+/// `--step-tol 0.03` keeps every force on 5:5:5 to D = 0.95 within the error
+/// the study measured for it (at most 0.20 %, at ε = 0.15; docs/verification.md,
+/// "The midpoint flow rule"), with the reference's own 0.15 % added: 0.35 %,
+/// which backward Euler at the same tolerance (1.39 %) and four sub-steps
+/// (0.57 %, the tests above) fail. Its tangent is the midpoint update's own
+/// with `n ⊗ n` for the consistent `n ⊗ v`, so Newton stays close to backward
+/// Euler's count (measured 451 against 375 iterations, 267 against 254
+/// factorisations); the bound allows a third more, the sub-steps' allowance.
+/// With backward Euler's tangent instead the rule took 842 iterations
+/// (measured), which the bound catches.
+#[test]
+fn the_midpoint_flow_rule_keeps_every_force_within_the_error_the_study_measured() {
+    use triaxfem::material::FlowRule;
+    let settings = SolverSettings { flow: FlowRule::Midpoint, ..SolverSettings::default().error_controlled(0.03) };
+    let study = study_with("5:5:5", settings, 1.0);
+    assert!(study.worst <= 0.0020 + 0.0015, "largest force error {:.3} %", 100.0 * study.worst);
+    eprintln!("Newton iterations: {}", study.newton_iterations);
+    assert!(study.newton_iterations <= 375 * 4 / 3, "{} Newton iterations", study.newton_iterations);
+}
+
+/// Requirement: a midpoint run resumes bit for bit too. The midpoint rule
+/// needs each point's committed deformation gradient, which a checkpoint does
+/// not carry; `Simulation::restore` rebuilds it as for the sub-steps. The rule
+/// must also have acted: the final forces differ from backward Euler's.
+#[test]
+fn a_midpoint_run_resumes_bit_identically_from_its_checkpoint() {
+    use triaxfem::material::FlowRule;
+    let midpoint = resumes_bit_identically(SolverSettings { flow: FlowRule::Midpoint, ..Default::default() });
+    let mesh = Mesh::shipped("coarse", 1.0).unwrap().unwrap();
+    let mut plain = resume_case(&mesh, SolverSettings::default());
+    assert!(matches!(plain.run(&StopCriteria::at_strain(0.01, 1000), 0.004, |_, _| true), Outcome::Completed { .. }));
+    let (a, b) = (midpoint.last().unwrap().force[0], plain.history.last().unwrap().force[0]);
+    eprintln!("final F_x: midpoint {a}, backward Euler {b}, {:.2e} relative", (a - b).abs() / b);
+    assert!((a - b).abs() > 1e-5 * b, "the midpoint rule left the forces as they were: {a} vs {b}");
+}

@@ -76,7 +76,7 @@ fn invalid_study_definitions_fail_before_any_case_starts() {
         (vec!["--contact-points", "4"], "invalid study entry 'contact_points = 4': 3 or 6 contact points per face".into()),
         (vec!["--substeps", "0"], "invalid study entry 'substeps = 0': must be in 1..=64 (1: backward Euler over the whole step)".into()),
         (vec!["--shard", "4/3"], "invalid option --shard '4/3': expected i/n with 1 ≤ i ≤ n".into()),
-        (vec!["--study", &bad_file], format!("study file {bad_file}: line 3, column 1: unknown field `steeps`, expected one of `ratios`, `materials`, `meshes`, `packings`, `set`, `until_density`, `max_strain`, `max_force`, `steps`, `max_step`, `step_tol`, `contact_points`, `substeps`, `unconfined`, `vtk`")),
+        (vec!["--study", &bad_file], format!("study file {bad_file}: line 3, column 1: unknown field `steeps`, expected one of `ratios`, `materials`, `meshes`, `packings`, `set`, `until_density`, `max_strain`, `max_force`, `steps`, `max_step`, `step_tol`, `contact_points`, `substeps`, `flow`, `unconfined`, `vtk`")),
     ];
     for (extra, expected) in cases {
         let out = dir.join("out");
@@ -153,6 +153,27 @@ fn contact_points_apply_to_every_case_and_bad_counts_are_rejected() {
     let Err(err) = two_ratios(def(Some(4))) else { panic!("4 points are rejected") };
     let err = err.to_string();
     assert!(err.contains("contact_points = 4") && err.contains("3 or 6"), "{err}");
+}
+
+/// Requirement (the midpoint flow rule in studies): `flow` (a study key and
+/// `--flow`) sets the flow rule of every case, backward Euler unless given;
+/// with sub-steps it is a study error naming the case, before any case runs.
+#[test]
+fn the_flow_rule_applies_to_every_case_with_the_runs_default() {
+    use triaxfem::material::FlowRule;
+    let def = |flow| StudyDefinition { flow, ..Default::default() };
+    assert_eq!(per_case(def(None), |c| c.flow), [FlowRule::BackwardEuler; 2]);
+    assert_eq!(per_case(def(Some(FlowRule::Midpoint)), |c| c.flow), [FlowRule::Midpoint; 2]);
+    let with_substeps = StudyDefinition { substeps: Some(4), ..def(Some(FlowRule::Midpoint)) };
+    let Err(err) = two_ratios(with_substeps) else { panic!("midpoint with sub-steps is rejected") };
+    assert!(err.to_string().contains("takes no --substeps"), "{err}");
+    let dir = temp_dir("sweep-flow");
+    let path = dir.join("study.toml");
+    std::fs::write(&path, "flow = \"midpoint\"\n").unwrap();
+    assert_eq!(StudyDefinition::from_toml(&path).unwrap().flow, Some(FlowRule::Midpoint));
+    std::fs::write(&path, "flow = \"radial\"\n").unwrap();
+    let err = StudyDefinition::from_toml(&path).unwrap_err().to_string();
+    assert!(err.contains("radial"), "{err}");
 }
 
 /// Requirement (issue 16, return-map sub-steps in studies): `substeps` (a study

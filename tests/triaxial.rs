@@ -133,8 +133,25 @@ fn punch_force_equals_pressure_integral_and_reactions() {
 /// (checked).
 #[test]
 fn sub_stepped_mirror_runs_keep_reactions_equal_to_punch_forces() {
+    mirror_run_keeps_reactions_equal_to_punch_forces(SolverSettings { substeps: 4, ..Default::default() });
+}
+
+/// Requirement: the same with the midpoint flow rule (`--flow midpoint`),
+/// which needs the committed gradients the image cells do not have: at their
+/// own committed state no point flows, so the rule's backward-Euler check
+/// returns the elastic update without them.
+#[test]
+fn midpoint_mirror_runs_keep_reactions_equal_to_punch_forces() {
+    let flow = triaxfem::material::FlowRule::Midpoint;
+    mirror_run_keeps_reactions_equal_to_punch_forces(SolverSettings { flow, ..Default::default() });
+}
+
+/// The check of the two tests above: 5:5:2 on `coarse` to ε = 0.02 with `base`
+/// and tight Newton tolerances; each symmetry plane's reaction against its
+/// punch's octant force.
+fn mirror_run_keeps_reactions_equal_to_punch_forces(base: SolverSettings) {
     let mesh = coarse();
-    let settings = SolverSettings { residual_tol: 1e-11, increment_tol: 1e-12, substeps: 4, ..Default::default() };
+    let settings = SolverSettings { residual_tol: 1e-11, increment_tol: 1e-12, ..base };
     let mut sim = simulate(&mesh, ca(), "5:5:2", false, settings, 0.02, 0.005);
     assert!(sim.symmetry_group().len() > 1, "5:5:2 is solved with the mirror reduction");
     let last = *sim.history.last().unwrap();

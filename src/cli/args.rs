@@ -199,6 +199,13 @@ pub struct SolverArgs {
     /// tangent"). 1: backward Euler over the whole step.
     #[arg(long, default_value_t = triaxfem::solver::stepper::SolverSettings::default().substeps)]
     pub substeps: usize,
+    /// The flow rule of a load step: backward-euler (the flow direction at the
+    /// step's end; its step error is of first order) or midpoint (the direction
+    /// at the step's midpoint, second order: within 0.5 % of the step-converged
+    /// curve at the default tolerance, docs/verification.md, "The midpoint flow
+    /// rule"). Takes no --substeps.
+    #[arg(long, value_enum, default_value = "backward-euler")]
+    pub flow: FlowArg,
 }
 
 impl SolverArgs {
@@ -215,6 +222,7 @@ impl SolverArgs {
             krylov_iterations: self.krylov_iterations,
             method: self.factor.method(),
             substeps: self.substeps,
+            flow: self.flow.rule(),
             ..config
         }
     }
@@ -287,6 +295,10 @@ pub struct SweepArgs {
     /// Return-map sub-steps where a point flows, 1 to 64 (see `run`; default 1).
     #[arg(long)]
     pub substeps: Option<usize>,
+    /// The flow rule of every case, backward-euler or midpoint (see `run`;
+    /// default backward-euler).
+    #[arg(long, value_enum)]
+    pub flow: Option<FlowArg>,
     /// Remove the punches whose ratio entry is zero.
     #[arg(long)]
     pub unconfined: bool,
@@ -394,6 +406,21 @@ impl FactorArg {
         match self {
             FactorArg::Double => triaxfem::solver::linear::Method::Cholesky,
             FactorArg::Single => triaxfem::solver::linear::Method::Cholesky32,
+        }
+    }
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+pub enum FlowArg {
+    BackwardEuler,
+    Midpoint,
+}
+
+impl FlowArg {
+    pub fn rule(self) -> triaxfem::material::FlowRule {
+        match self {
+            FlowArg::BackwardEuler => triaxfem::material::FlowRule::BackwardEuler,
+            FlowArg::Midpoint => triaxfem::material::FlowRule::Midpoint,
         }
     }
 }

@@ -77,6 +77,20 @@ impl Material for J2Hencky {
         self.update(f, committed, want_tangent)
     }
 
+    fn has_midpoint_rule(&self) -> bool {
+        true
+    }
+
+    fn update_midpoint(
+        &self,
+        f: &Matrix3<f64>,
+        f_committed: &Matrix3<f64>,
+        committed: &J2State,
+        want_tangent: bool,
+    ) -> Result<Response<J2State>, MaterialFailure> {
+        self.update_midpoint(f, f_committed, committed, want_tangent)
+    }
+
     /// The update derives from an incremental potential: `A` is major-symmetric.
     fn has_symmetric_tangent(&self) -> bool {
         true
@@ -124,17 +138,9 @@ impl J2Hencky {
         state: &J2State,
         want_tangent: bool,
     ) -> Result<Response<J2State>, MaterialFailure> {
-        let j = f.determinant();
-        if j.is_nan() || j <= 0.0 {
-            return Err(MaterialFailure::NonPositiveJ { j });
-        }
+        let (j, x, q_frame) = trial_frame(f, state)?;
         let mu = self.elastic.mu;
         let kappa = self.elastic.bulk();
-        let be_tr = symmetrize(&(f * state.cp_inv * f.transpose()));
-        let (x, q_frame) = super::eigen3::symmetric_eigen(&be_tr);
-        if x.iter().any(|&v| v.is_nan() || v <= 0.0) {
-            return Err(MaterialFailure::NonPositiveJ { j });
-        }
         let eps: Vector3<f64> = x.map(|v| 0.5 * v.ln());
         let tr = eps.sum();
         let dev = eps.add_scalar(-tr / 3.0);
@@ -183,34 +189,21 @@ impl J2Hencky {
                     theta[(a, b)] = 2.0 * mu * beta * log_quotient(x[a], x[b]);
                 }
             }
-            // Column by column, each dF = e_k ⊗ e_l of rank one: dbe = e_k ⊗ m_l + m_l ⊗ e_k with
-            // m_l the l-th row of M = Cp⁻¹ Fᵀ; in the principal frame
-            // Qᵀ dbe Q = a bᵀ + b aᵀ with a = Qᵀ e_k (row k of Q) and b = Qᵀ m_l
-            // (row l of M Q). Then dτ F⁻ᵀ = Q dy (Qᵀ F⁻ᵀ), and since τ F⁻ᵀ = P,
-            // τ d(F⁻ᵀ) = −(P e_l) ⊗ (e_kᵀ F⁻ᵀ).
-            let mq = state.cp_inv * f.transpose() * q_frame;
-            let g = q_frame.transpose() * f_inv_t;
-            for k in 0..3 {
-                let a = q_frame.row(k);
-                for l in 0..3 {
-                    let b = mq.row(l);
-                    let mut dyp = Matrix3::zeros();
-                    for r in 0..3 {
-                        dyp[(r, r)] = (0..3).map(|c| dy_dx[(r, c)] * 2.0 * a[c] * b[c]).sum();
-                        for c in 0..r {
-                            let v = theta[(r, c)] * (a[r] * b[c] + b[r] * a[c]);
-                            dyp[(r, c)] = v;
-                            dyp[(c, r)] = v;
-                        }
-                    }
-                    let dp = q_frame * (dyp * g);
-                    for i in 0..3 {
-                        for jj in 0..3 {
-                            tangent[3 * i + jj][3 * k + l] = dp[(i, jj)] - p[(i, l)] * f_inv_t[(k, jj)];
-                        }
+            // Column by column ([`Frame::fill_tangent`]): in the principal frame,
+            // dτ' is diagonal from D and off-diagonal from θ.
+            let frame = Frame { f, cp_inv: &state.cp_inv, q: &q_frame, f_inv_t: &f_inv_t, p: &p };
+            frame.fill_tangent(&mut tangent, |a, b| {
+                let mut dyp = Matrix3::zeros();
+                for r in 0..3 {
+                    dyp[(r, r)] = (0..3).map(|c| dy_dx[(r, c)] * 2.0 * a[c] * b[c]).sum();
+                    for c in 0..r {
+                        let v = theta[(r, c)] * (a[r] * b[c] + b[r] * a[c]);
+                        dyp[(r, c)] = v;
+                        dyp[(c, r)] = v;
                     }
                 }
-            }
+                dyp
+            });
         }
         Ok(Response {
             first_piola: p,
@@ -219,6 +212,160 @@ impl J2Hencky {
             state: new_state,
             plastic,
             equivalent_stress: beta * q_tr,
+        })
+    }
+
+    /// The update of one point with the flow direction of the step's midpoint
+    /// (the generalised midpoint rule with α = ½, consistency at the end):
+    /// `s = s_tr − √6 μ Δε̄p n`, `n ∥ s_a + s_tr`, where `s_a` is the deviatoric
+    /// Kirchhoff stress where the flow starts within the step (the committed
+    /// one, rotated with the step's relative rotation, or the point on the way to
+    /// the trial stress where it meets the yield surface). An experiment.
+    ///
+    /// Tangent (symmetric approximation): in the frame of `be_tr`,
+    /// `dτ = K tr(dε) I + 2μ(1 − a) dev dε + (2μ a − c)(n : dε) n` with
+    /// `a = √6 μ Δε̄p / |s_a + s_tr|`, `c = 2√6 μ² (s:n) / ((2/3) σ_y H + √6 μ (s:n))`
+    /// (the consistent one has `n ⊗ v`, `v` close to `s`, where this has `n ⊗ n`).
+    pub fn update_midpoint(
+        &self,
+        f: &Matrix3<f64>,
+        fc: &Matrix3<f64>,
+        state: &J2State,
+        want_tangent: bool,
+    ) -> Result<Response<J2State>, MaterialFailure> {
+        let (j, x, q_frame) = trial_frame(f, state)?;
+        let mu = self.elastic.mu;
+        let kappa = self.elastic.bulk();
+        // Backward Euler's test of the trial state, with its operations (so the
+        // same points flow): an elastic step is backward Euler's update.
+        let eps: Vector3<f64> = x.map(|v| 0.5 * v.ln());
+        let q_trial = (1.5f64).sqrt() * (eps.add_scalar(-eps.sum() / 3.0) * (2.0 * mu)).norm();
+        let sy_n = self.hardening.flow_stress(state.eqps);
+        if q_trial - sy_n <= RETURN_TOL * sy_n {
+            return self.update(f, state, want_tangent);
+        }
+        let eps_tr = q_frame * Matrix3::from_diagonal(&eps) * q_frame.transpose();
+        let log_strain = |b: &Matrix3<f64>| {
+            let (x, q) = super::eigen3::symmetric_eigen(b);
+            q * Matrix3::from_diagonal(&x.map(|v| 0.5 * v.ln())) * q.transpose()
+        };
+        let tr = eps_tr.trace();
+        let s_tr = deviator(&eps_tr) * (2.0 * mu);
+        let s_n0 = deviator(&log_strain(&symmetrize(&(fc * state.cp_inv * fc.transpose())))) * (2.0 * mu);
+        let fc_inv = fc.try_inverse().ok_or(MaterialFailure::NonPositiveJ { j })?;
+        let frel = f * fc_inv;
+        let (lc, vc) = super::eigen3::symmetric_eigen(&symmetrize(&(frel.transpose() * frel)));
+        let u_inv = vc * Matrix3::from_diagonal(&lc.map(|v| 1.0 / v.sqrt())) * vc.transpose();
+        let rot = frel * u_inv;
+        let s_n = rot * s_n0 * rot.transpose();
+        let radius = (2.0f64 / 3.0).sqrt() * self.hardening.flow_stress(state.eqps);
+        let dot = |a: &Matrix3<f64>, b: &Matrix3<f64>| a.component_mul(b).sum();
+        let s_start = if s_n.norm() >= radius {
+            s_n
+        } else {
+            let d = s_tr - s_n;
+            let (a, b, c) = (dot(&d, &d), dot(&s_n, &d), dot(&s_n, &s_n) - radius * radius);
+            let beta = (-b + (b * b - a * c).max(0.0).sqrt()) / a;
+            s_n + d * beta.clamp(0.0, 1.0)
+        };
+        let m = s_start + s_tr;
+        if m.norm() <= 1e-12 * s_tr.norm() {
+            return self.update(f, state, want_tangent);
+        }
+        let n = m / m.norm();
+        let (at, tt) = (dot(&s_tr, &n), dot(&s_tr, &s_tr));
+        let r6 = 6.0f64.sqrt();
+        let c23 = (2.0f64 / 3.0).sqrt();
+        let eqps = state.eqps;
+        let g = |de: f64| {
+            let norm = (tt - 2.0 * r6 * mu * de * at + 6.0 * mu * mu * de * de).max(0.0).sqrt();
+            (norm - c23 * self.hardening.flow_stress(eqps + de), norm)
+        };
+        let (mut lo, mut hi) = (0.0, at / (r6 * mu));
+        if hi <= 0.0 || g(hi).0 > 0.0 {
+            return self.update(f, state, want_tangent);
+        }
+        let scale = radius;
+        let mut de = 0.0;
+        for _ in 0..RETURN_MAX_ITERATIONS {
+            let (res, norm) = g(de);
+            if res.abs() <= RETURN_TOL * scale {
+                break;
+            }
+            if res > 0.0 {
+                lo = de;
+            } else {
+                hi = de;
+            }
+            let slope = (-r6 * mu * at + 6.0 * mu * mu * de) / norm.max(1e-300) - c23 * self.hardening.slope(eqps + de);
+            let mut next = de - res / slope;
+            if !(next > lo && next < hi) {
+                next = 0.5 * (lo + hi);
+            }
+            if next == de {
+                break;
+            }
+            de = next;
+        }
+        let s_new = s_tr - n * (r6 * mu * de);
+        let eps_e = Matrix3::identity() * (tr / 3.0) + s_new / (2.0 * mu);
+        let tau = Matrix3::identity() * (kappa * tr) + s_new;
+        let (xe, qe) = super::eigen3::symmetric_eigen(&eps_e);
+        let be = qe * Matrix3::from_diagonal(&xe.map(|e| (2.0 * e).exp())) * qe.transpose();
+        let f_inv = f.try_inverse().ok_or(MaterialFailure::NonPositiveJ { j })?;
+        let f_inv_t = f_inv.transpose();
+        let cp_inv = symmetrize(&(f_inv * be * f_inv_t));
+        let p = tau * f_inv_t;
+        let mut tangent = [[0.0; 9]; 9];
+        if want_tangent {
+            let a_coef = r6 * mu * de / m.norm();
+            let sn = dot(&s_new, &n);
+            let h = self.hardening.slope(eqps + de);
+            let sy = self.hardening.flow_stress(eqps + de);
+            let c_coef = 2.0 * r6 * mu * mu * sn / (2.0 / 3.0 * sy * h + r6 * mu * sn);
+            let n_p = q_frame.transpose() * n * q_frame;
+            // The log's derivative in the frame of be_tr: dε_rc = L_rc dbe_rc.
+            let mut l = Matrix3::zeros();
+            for r in 0..3 {
+                l[(r, r)] = 0.5 / x[r];
+                for c in 0..r {
+                    let v = log_quotient(x[r], x[c]);
+                    l[(r, c)] = v;
+                    l[(c, r)] = v;
+                }
+            }
+            let frame = Frame { f, cp_inv: &state.cp_inv, q: &q_frame, f_inv_t: &f_inv_t, p: &p };
+            frame.fill_tangent(&mut tangent, |a, b| {
+                let mut de_p = Matrix3::zeros();
+                for r in 0..3 {
+                    for c in 0..3 {
+                        de_p[(r, c)] = l[(r, c)] * (a[r] * b[c] + b[r] * a[c]);
+                    }
+                }
+                let trd = de_p.trace();
+                let dev_d = de_p - Matrix3::identity() * (trd / 3.0);
+                let nd = dot(&n_p, &de_p);
+                Matrix3::identity() * (kappa * trd)
+                    + dev_d * (2.0 * mu * (1.0 - a_coef))
+                    + n_p * ((2.0 * mu * a_coef - c_coef) * nd)
+            });
+            // τ is not coaxial with be_tr, so that operator has a small skew part;
+            // the solver takes one triangle of the tangent: its symmetric part.
+            for r in 0..9 {
+                for c in 0..r {
+                    let v = 0.5 * (tangent[r][c] + tangent[c][r]);
+                    tangent[r][c] = v;
+                    tangent[c][r] = v;
+                }
+            }
+        }
+        Ok(Response {
+            first_piola: p,
+            kirchhoff: tau,
+            tangent,
+            state: J2State { cp_inv, eqps: eqps + de },
+            plastic: true,
+            equivalent_stress: (1.5f64).sqrt() * s_new.norm(),
         })
     }
 
@@ -253,6 +400,60 @@ impl J2Hencky {
             res = r(dg);
         }
         Err(MaterialFailure::ReturnMap { residual: res, iterations: RETURN_MAX_ITERATIONS })
+    }
+}
+
+/// `J = det F`, and the eigenvalues and eigenvectors (columns) of the trial
+/// `be_tr = F Cp⁻¹ Fᵀ`: what both updates start from. A non-positive `J` or
+/// eigenvalue is an inverted point.
+#[inline(always)]
+fn trial_frame(f: &Matrix3<f64>, state: &J2State) -> Result<(f64, Vector3<f64>, Matrix3<f64>), MaterialFailure> {
+    let j = f.determinant();
+    if j.is_nan() || j <= 0.0 {
+        return Err(MaterialFailure::NonPositiveJ { j });
+    }
+    let be_tr = symmetrize(&(f * state.cp_inv * f.transpose()));
+    let (x, q_frame) = super::eigen3::symmetric_eigen(&be_tr);
+    if x.iter().any(|&v| v.is_nan() || v <= 0.0) {
+        return Err(MaterialFailure::NonPositiveJ { j });
+    }
+    Ok((j, x, q_frame))
+}
+
+/// What both updates' tangents share: the deformation `f`, the committed
+/// `Cp⁻¹`, the eigenvectors `q` of `be_tr` (columns), `F⁻ᵀ` and `P`.
+struct Frame<'a> {
+    f: &'a Matrix3<f64>,
+    cp_inv: &'a Matrix3<f64>,
+    q: &'a Matrix3<f64>,
+    f_inv_t: &'a Matrix3<f64>,
+    p: &'a Matrix3<f64>,
+}
+
+impl Frame<'_> {
+    /// `A = ∂P/∂F` column by column from `dtau(a, b)`, the Kirchhoff stress's
+    /// change in the frame of `be_tr` for the frame's `dbe = a bᵀ + b aᵀ`. Each
+    /// `dF = e_k ⊗ e_l` is of rank one: `dbe = e_k ⊗ m_l + m_l ⊗ e_k` with `m_l`
+    /// the l-th row of `M = Cp⁻¹ Fᵀ`, so in the frame `a = Qᵀ e_k` (row k of
+    /// `Q`) and `b = Qᵀ m_l` (row l of `M Q`). Then `dτ F⁻ᵀ = Q dτ' (Qᵀ F⁻ᵀ)`,
+    /// and since `τ F⁻ᵀ = P`, `τ d(F⁻ᵀ) = −(P e_l) ⊗ (e_kᵀ F⁻ᵀ)`.
+    #[inline(always)]
+    fn fill_tangent(&self, tangent: &mut [[f64; 9]; 9], dtau: impl Fn(&[f64; 3], &[f64; 3]) -> Matrix3<f64>) {
+        let (q, f_inv_t, p) = (self.q, self.f_inv_t, self.p);
+        let mq = self.cp_inv * self.f.transpose() * q;
+        let g = q.transpose() * f_inv_t;
+        for k in 0..3 {
+            let a = [q[(k, 0)], q[(k, 1)], q[(k, 2)]];
+            for l in 0..3 {
+                let b = [mq[(l, 0)], mq[(l, 1)], mq[(l, 2)]];
+                let dp = q * (dtau(&a, &b) * g);
+                for i in 0..3 {
+                    for jj in 0..3 {
+                        tangent[3 * i + jj][3 * k + l] = dp[(i, jj)] - p[(i, l)] * f_inv_t[(k, jj)];
+                    }
+                }
+            }
+        }
     }
 }
 

@@ -28,6 +28,22 @@ pub enum MaterialFailure {
     ReturnMap { residual: f64, iterations: usize },
 }
 
+/// How a load step integrates the plastic flow (`--flow`): the flow direction
+/// at the step's end, or at its midpoint. Backward Euler's error is of first
+/// order in the step, the midpoint rule's of second (docs/theory.md, "The
+/// midpoint flow rule").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FlowRule {
+    /// Backward Euler over the whole step (the radial return; the default, and
+    /// what runs recorded before the option did).
+    #[default]
+    BackwardEuler,
+    /// The generalised midpoint rule with α = ½ and consistency at the step's
+    /// end ([`J2Hencky::update_midpoint`]).
+    Midpoint,
+}
+
 /// The result of an update.
 #[derive(Debug, Clone, Copy)]
 pub struct Response<S> {
@@ -59,6 +75,25 @@ pub trait Material: Sync + Send {
         committed: &Self::State,
         want_tangent: bool,
     ) -> Result<Response<Self::State>, MaterialFailure>;
+    /// Whether the model integrates its flow with the midpoint rule as well
+    /// ([`Material::update_midpoint`], [`FlowRule::Midpoint`]); `false` by
+    /// default, and such a model is refused a midpoint run.
+    fn has_midpoint_rule(&self) -> bool {
+        false
+    }
+    /// The update of a step from the committed gradient `f_committed` to `f`
+    /// with the flow direction of the step's midpoint ([`FlowRule::Midpoint`]).
+    /// Only called when [`Material::has_midpoint_rule`]; the default is the
+    /// model's own update.
+    fn update_midpoint(
+        &self,
+        f: &Matrix3<f64>,
+        _f_committed: &Matrix3<f64>,
+        committed: &Self::State,
+        want_tangent: bool,
+    ) -> Result<Response<Self::State>, MaterialFailure> {
+        self.update(f, committed, want_tangent)
+    }
     /// Whether `∂P/∂F` is major-symmetric, `A_iJkL = A_kLiJ` (the model derives
     /// from a potential).
     fn has_symmetric_tangent(&self) -> bool;

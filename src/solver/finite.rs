@@ -22,7 +22,7 @@
 
 use nalgebra::Matrix3;
 
-use crate::material::{J2Hencky, J2State, Material, MaterialFailure};
+use crate::material::{FlowRule, J2Hencky, J2State, Material, MaterialFailure};
 
 use super::assembly::Local;
 use super::geometry::Geometry;
@@ -51,8 +51,9 @@ pub struct PointOutput {
 /// (written), for a material with point state `S`; and the point's deformation
 /// gradient (`F̄` for mean dilatation) at the committed state and at the last
 /// update, the chord's ends of the return map's sub-steps
-/// ([`CellModel::substeps`]; written only with more than one sub-step, so that
-/// backward Euler's assembly does not store them).
+/// ([`CellModel::substeps`]) or the midpoint rule's step ([`CellModel::flow`];
+/// written only then, [`CellModel::keeps_gradients`], so that backward Euler's
+/// assembly does not store them).
 #[derive(Debug, Clone, Copy)]
 pub struct MaterialPoint<S = J2State> {
     pub committed: S,
@@ -74,8 +75,9 @@ impl<S: Default> Default for MaterialPoint<S> {
     }
 }
 
-/// The material update of `point` to the deformation gradient `f`, with `n`
-/// sub-steps of the return map where the step is plastic.
+/// The material update of `point` to the deformation gradient `f`: with the
+/// midpoint rule (`flow`, from the point's committed gradient), or by backward
+/// Euler with `n` sub-steps of the return map where the step is plastic.
 ///
 /// Backward Euler over the whole step takes the flow direction at its end;
 /// its error is of first order in the step (docs/verification.md, "Step
@@ -98,7 +100,11 @@ pub fn update_point<M: Material>(
     point: &MaterialPoint<M::State>,
     want_tangent: bool,
     n: usize,
+    flow: FlowRule,
 ) -> Result<crate::material::Response<M::State>, MaterialFailure> {
+    if flow == FlowRule::Midpoint {
+        return material.update_midpoint(f, &point.f_committed, &point.committed, want_tangent);
+    }
     let whole = material.update(f, &point.committed, want_tangent)?;
     if n <= 1 || !whole.plastic {
         return Ok(whole);
@@ -150,13 +156,21 @@ pub struct CellModel<'a, M = J2Hencky> {
     /// Sub-steps of the return map where a point flows ([`update_point`]; 1:
     /// backward Euler over the whole step).
     pub substeps: usize,
+    /// The flow rule of a step ([`update_point`]).
+    pub flow: FlowRule,
 }
 
 impl<'a, M> CellModel<'a, M> {
     /// The model of `element` cells of `geometry` and `material`, run on the
     /// fastest instruction set this processor has.
     pub fn new(geometry: &'a Geometry, material: &'a M, element: Element) -> Self {
-        CellModel { geometry, material, element, isa: Isa::best(), substeps: 1 }
+        CellModel { geometry, material, element, isa: Isa::best(), substeps: 1, flow: FlowRule::BackwardEuler }
+    }
+
+    /// Whether the points keep their deformation gradients (the start of a
+    /// step's sub-step chord, or the midpoint rule's committed gradient).
+    pub fn keeps_gradients(&self) -> bool {
+        self.substeps > 1 || self.flow == FlowRule::Midpoint
     }
 }
 
@@ -310,8 +324,8 @@ fn cell_kernel_body<M: Material>(call: KernelCall<'_, '_, M>) -> Result<(), Mate
                 local.stiffness.fill(0.0);
             }
             for q in 0..nq {
-                let r = update_point(material, &f[q], &points[q], want_tangent, model.substeps)?;
-                if model.substeps > 1 {
+                let r = update_point(material, &f[q], &points[q], want_tangent, model.substeps, model.flow)?;
+                if model.keeps_gradients() {
                     points[q].f_trial = f[q];
                 }
                 points[q].trial = r.state;
@@ -354,8 +368,8 @@ fn cell_kernel_body<M: Material>(call: KernelCall<'_, '_, M>) -> Result<(), Mate
             for q in 0..nq {
                 alpha[q] = (theta / jac[q]).cbrt();
                 fbar[q] = f[q] * alpha[q];
-                let r = update_point(material, &fbar[q], &points[q], want_tangent, model.substeps)?;
-                if model.substeps > 1 {
+                let r = update_point(material, &fbar[q], &points[q], want_tangent, model.substeps, model.flow)?;
+                if model.keeps_gradients() {
                     points[q].f_trial = fbar[q];
                 }
                 points[q].trial = r.state;

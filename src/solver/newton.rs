@@ -207,6 +207,7 @@ impl<M: Material> Simulation<'_, M> {
             element: self.settings.element,
             isa: self.isa,
             substeps: self.settings.substeps,
+            flow: self.settings.flow,
         };
         let asm = &self.assembler;
         let npe = self.mesh.kind.nodes();

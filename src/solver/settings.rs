@@ -2,7 +2,7 @@
 //! back besides its history (failures, counters, timings, the outcome).
 
 use crate::contact::FaceRule;
-use crate::material::MaterialFailure;
+use crate::material::{FlowRule, MaterialFailure};
 
 use super::finite::Element;
 use super::linear::{LinearError, Method};
@@ -21,6 +21,9 @@ pub struct SolverSettings {
     /// backward Euler over the whole step). See
     /// [`crate::solver::finite::update_point`].
     pub substeps: usize,
+    /// The flow rule of a step (`--flow`): backward Euler, or the midpoint rule
+    /// (then with one sub-step). See [`crate::solver::finite::update_point`].
+    pub flow: FlowRule,
     /// Largest admissible penetration after the Uzawa loop, relative to R.
     pub penetration_tol: f64,
     pub residual_tol: f64,
@@ -195,6 +198,7 @@ impl Default for SolverSettings {
             penalty_factor: 3e3,
             contact_rule: FaceRule::Three,
             substeps: 1,
+            flow: FlowRule::BackwardEuler,
             penetration_tol: 5e-5,
             residual_tol: 1e-7,
             increment_tol: 1e-6,

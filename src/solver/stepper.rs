@@ -32,7 +32,7 @@ use std::time::Instant;
 use crate::config::LoadRatio;
 use crate::contact::{ContactSurface, Planes};
 use crate::material::j2::deviator;
-use crate::material::{J2Hencky, Material};
+use crate::material::{FlowRule, J2Hencky, Material};
 use crate::mesh::Mesh;
 use crate::packing::Packing;
 
@@ -280,6 +280,10 @@ fn sym_norm(d: [f64; 6]) -> f64 {
 pub enum SetupError {
     #[error("linear solver set-up failed: {0}")]
     Linear(#[from] LinearError),
+    #[error("the material has no midpoint flow rule (--flow midpoint)")]
+    NoMidpointRule,
+    #[error("the midpoint flow rule takes no return-map sub-steps (--substeps {0})")]
+    MidpointSubsteps(usize),
     #[error("contact surface: {0}")]
     Contact(#[from] super::sparse::FaceOffPattern),
 }
@@ -305,6 +309,14 @@ impl<'m, M: Material> Simulation<'m, M> {
         present: [bool; 3],
         settings: SolverSettings,
     ) -> Result<Self, SetupError> {
+        if settings.flow == FlowRule::Midpoint {
+            if !material.has_midpoint_rule() {
+                return Err(SetupError::NoMidpointRule);
+            }
+            if settings.substeps > 1 {
+                return Err(SetupError::MidpointSubsteps(settings.substeps));
+            }
+        }
         let t0 = Instant::now();
         let geometry = Geometry::new(mesh, settings.quadrature_degree);
         let assembler = Assembler::new(mesh);
@@ -807,7 +819,7 @@ impl<'m, M: Material> Simulation<'m, M> {
         self.step_size = (c.step_size > 0.0).then_some(c.step_size);
         self.last_increment = c.last_increment;
         self.leg = c.leg;
-        if self.settings.substeps > 1 {
+        if self.settings.substeps > 1 || self.settings.flow == FlowRule::Midpoint {
             self.rebuild_committed_gradients().map_err(|e| format!("the committed state does not assemble: {e}"))?;
         }
         Ok(())

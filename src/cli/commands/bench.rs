@@ -90,6 +90,7 @@ pub fn bench(a: &BenchArgs) -> CliResult {
             "krylov_iterations_setting": config.krylov_iterations,
             "step_tol": config.step_tol,
             "substeps": config.substeps,
+            "flow": config.flow,
             "final_force_N": last.map(|l| l.force),
             "final_relative_density": last.map(|l| l.relative_density),
         }));

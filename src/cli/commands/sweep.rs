@@ -32,6 +32,7 @@ pub fn study(a: &SweepArgs) -> Result<triaxfem::sweep::Study, String> {
         step_tol: a.step_tol,
         contact_points: a.contact_points,
         substeps: a.substeps,
+        flow: a.flow.map(|f| f.rule()),
         unconfined: a.unconfined,
         vtk: a.vtk.clone(),
     };
