@@ -220,7 +220,9 @@ impl J2Hencky {
     /// `s = s_tr − √6 μ Δε̄p n`, `n ∥ s_a + s_tr`, where `s_a` is the deviatoric
     /// Kirchhoff stress where the flow starts within the step (the committed
     /// one, rotated with the step's relative rotation, or the point on the way to
-    /// the trial stress where it meets the yield surface). An experiment.
+    /// the trial stress where it meets the yield surface); `fc` is the step's
+    /// committed deformation gradient. docs/theory.md §6, "The midpoint flow
+    /// rule", derives it.
     ///
     /// Tangent (symmetric approximation): in the frame of `be_tr`,
     /// `dτ = K tr(dε) I + 2μ(1 − a) dev dε + (2μ a − c)(n : dε) n` with
@@ -281,6 +283,10 @@ impl J2Hencky {
             let norm = (tt - 2.0 * r6 * mu * de * at + 6.0 * mu * mu * de * de).max(0.0).sqrt();
             (norm - c23 * self.hardening.flow_stress(eqps + de), norm)
         };
+        // |s_tr − √6 μ Δε̄p n| falls to its least at `hi`, the part of s_tr
+        // normal to n; where even that lies outside the yield surface (a trial
+        // stress far outside it and turned far from the start of flow) there is
+        // no root, and the step is left to backward Euler.
         let (mut lo, mut hi) = (0.0, at / (r6 * mu));
         if hi <= 0.0 || g(hi).0 > 0.0 {
             return self.update(f, state, want_tangent);
