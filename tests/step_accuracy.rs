@@ -171,9 +171,16 @@ fn error_controlled_steps_at_three_hundredths_keep_the_error_the_study_measured(
 /// against 375).
 #[test]
 fn four_return_map_substeps_cut_the_step_error_of_the_default_tolerance() {
-    let settings = SolverSettings { substeps: 4, ..SolverSettings::default().error_controlled(0.03) };
-    let study = study_with("5:5:5", settings, 1.0);
-    assert!(study.worst <= 0.0057 + 0.0015, "largest force error {:.3} %", 100.0 * study.worst);
+    at_the_default_tolerance(SolverSettings { substeps: 4, ..Default::default() }, 0.0057 + 0.0015);
+}
+
+/// The check of the sub-steps' and the midpoint rule's tests: 5:5:5 on
+/// `coarse` with `base` at `--step-tol 0.03`, every force within `bound` of
+/// the step-converged curve, in at most a third more Newton iterations than
+/// backward Euler's 375 there.
+fn at_the_default_tolerance(base: SolverSettings, bound: f64) {
+    let study = study_with("5:5:5", base.error_controlled(0.03), 1.0);
+    assert!(study.worst <= bound, "largest force error {:.3} %", 100.0 * study.worst);
     eprintln!("Newton iterations: {}", study.newton_iterations);
     assert!(study.newton_iterations <= 375 * 4 / 3, "{} Newton iterations", study.newton_iterations);
 }
@@ -217,13 +224,20 @@ fn an_error_controlled_run_resumes_bit_identically_from_its_checkpoint() {
 /// move them (measured: 1.9e-4 relative on x).
 #[test]
 fn a_sub_stepped_run_resumes_bit_identically_from_its_checkpoint() {
-    let sub_stepped = resumes_bit_identically(SolverSettings { substeps: 4, ..Default::default() });
+    resumes_and_acts(SolverSettings { substeps: 4, ..Default::default() });
+}
+
+/// [`resumes_bit_identically`] with `base`, whose final F_x must also differ
+/// from backward Euler's on the same case by more than Newton's tolerances
+/// could move it (1e-5 relative): the setting acted.
+fn resumes_and_acts(base: SolverSettings) {
+    let changed = resumes_bit_identically(base);
     let mesh = Mesh::shipped("coarse", 1.0).unwrap().unwrap();
     let mut plain = resume_case(&mesh, SolverSettings::default());
     assert!(matches!(plain.run(&StopCriteria::at_strain(0.01, 1000), 0.004, |_, _| true), Outcome::Completed { .. }));
-    let (a, b) = (sub_stepped.last().unwrap().force[0], plain.history.last().unwrap().force[0]);
-    eprintln!("final F_x: sub-stepped {a}, backward Euler {b}, {:.2e} relative", (a - b).abs() / b);
-    assert!((a - b).abs() > 1e-5 * b, "sub-steps left the forces as they were: {a} vs {b}");
+    let (a, b) = (changed.last().unwrap().force[0], plain.history.last().unwrap().force[0]);
+    eprintln!("final F_x: {a}, backward Euler {b}, {:.2e} relative", (a - b).abs() / b);
+    assert!((a - b).abs() > 1e-5 * b, "the setting left the forces as they were: {a} vs {b}");
 }
 
 /// The case of the resume checks: 5:5:2 on `mesh` with the error-controlled
@@ -271,12 +285,8 @@ fn resumes_bit_identically(base: SolverSettings) -> Vec<triaxfem::solver::steppe
 /// (measured), which the bound catches.
 #[test]
 fn the_midpoint_flow_rule_keeps_every_force_within_the_error_the_study_measured() {
-    use triaxfem::material::FlowRule;
-    let settings = SolverSettings { flow: FlowRule::Midpoint, ..SolverSettings::default().error_controlled(0.03) };
-    let study = study_with("5:5:5", settings, 1.0);
-    assert!(study.worst <= 0.0020 + 0.0015, "largest force error {:.3} %", 100.0 * study.worst);
-    eprintln!("Newton iterations: {}", study.newton_iterations);
-    assert!(study.newton_iterations <= 375 * 4 / 3, "{} Newton iterations", study.newton_iterations);
+    let flow = triaxfem::material::FlowRule::Midpoint;
+    at_the_default_tolerance(SolverSettings { flow, ..Default::default() }, 0.0020 + 0.0015);
 }
 
 /// Requirement: a midpoint run resumes bit for bit too. The midpoint rule
@@ -285,12 +295,5 @@ fn the_midpoint_flow_rule_keeps_every_force_within_the_error_the_study_measured(
 /// must also have acted: the final forces differ from backward Euler's.
 #[test]
 fn a_midpoint_run_resumes_bit_identically_from_its_checkpoint() {
-    use triaxfem::material::FlowRule;
-    let midpoint = resumes_bit_identically(SolverSettings { flow: FlowRule::Midpoint, ..Default::default() });
-    let mesh = Mesh::shipped("coarse", 1.0).unwrap().unwrap();
-    let mut plain = resume_case(&mesh, SolverSettings::default());
-    assert!(matches!(plain.run(&StopCriteria::at_strain(0.01, 1000), 0.004, |_, _| true), Outcome::Completed { .. }));
-    let (a, b) = (midpoint.last().unwrap().force[0], plain.history.last().unwrap().force[0]);
-    eprintln!("final F_x: midpoint {a}, backward Euler {b}, {:.2e} relative", (a - b).abs() / b);
-    assert!((a - b).abs() > 1e-5 * b, "the midpoint rule left the forces as they were: {a} vs {b}");
+    resumes_and_acts(SolverSettings { flow: triaxfem::material::FlowRule::Midpoint, ..Default::default() });
 }

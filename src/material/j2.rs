@@ -260,7 +260,7 @@ impl J2Hencky {
         let u_inv = vc * Matrix3::from_diagonal(&lc.map(|v| 1.0 / v.sqrt())) * vc.transpose();
         let rot = frel * u_inv;
         let s_n = rot * s_n0 * rot.transpose();
-        let radius = (2.0f64 / 3.0).sqrt() * self.hardening.flow_stress(state.eqps);
+        let radius = (2.0f64 / 3.0).sqrt() * sy_n;
         let dot = |a: &Matrix3<f64>, b: &Matrix3<f64>| a.component_mul(b).sum();
         let s_start = if s_n.norm() >= radius {
             s_n
@@ -291,11 +291,10 @@ impl J2Hencky {
         if hi <= 0.0 || g(hi).0 > 0.0 {
             return self.update(f, state, want_tangent);
         }
-        let scale = radius;
         let mut de = 0.0;
         for _ in 0..RETURN_MAX_ITERATIONS {
             let (res, norm) = g(de);
-            if res.abs() <= RETURN_TOL * scale {
+            if res.abs() <= RETURN_TOL * radius {
                 break;
             }
             if res > 0.0 {
