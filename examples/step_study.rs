@@ -33,7 +33,8 @@
 //! (`SolverSettings::flow`), and the phase times are printed at the end.
 //!
 //! Prints `strain,fx,fy,fz,steps_since_last` (whole-particle forces, N) at each
-//! study strain, then the step count and counters on standard error.
+//! study strain, then the step count, counters, phase times and every failed
+//! step attempt on standard error.
 
 use triaxfem::config::{LoadRatio, MaterialParams};
 use triaxfem::contact::FaceRule;
@@ -182,4 +183,7 @@ fn main() {
     }
     eprintln!("{} steps, {:?}, {:.1} s", sim.history.len(), sim.counters, t0.elapsed().as_secs_f64());
     eprintln!("{:?}", sim.timing);
+    for attempt in &sim.failed_attempts {
+        eprintln!("failed: {attempt:?}");
+    }
 }

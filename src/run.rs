@@ -103,6 +103,11 @@ pub struct RunConfig {
     pub flow: FlowRule,
 }
 
+/// Why sub-steps are refused with the midpoint rule, the same words for the
+/// run's option and a study's entry.
+pub const MIDPOINT_SUBSTEPS: &str =
+    "sub-steps integrate backward Euler's flow: add --flow backward-euler (the midpoint rule, the default, takes the whole step)";
+
 fn one_substep() -> usize {
     1
 }
@@ -129,11 +134,18 @@ fn double_precision() -> Method {
     Method::Cholesky
 }
 
-/// The step tolerance of a run unless told otherwise (`--step-tol`): error-
-/// controlled steps with half the largest step error of the iteration-count
-/// stepping, for about its factorisations (docs/verification.md,
-/// "Error-controlled steps at the default's cost").
-pub const DEFAULT_STEP_TOL: f64 = 0.03;
+/// The step tolerance of a run unless told otherwise (`--step-tol`). With the
+/// default flow rule, [`DEFAULT_FLOW`], it keeps every punch force within
+/// 0.35 % of the step-converged curve on the studied cases in fewer steps than
+/// backward Euler took at 0.03, where it was 1.2–1.5 % off
+/// (docs/verification.md, "The midpoint flow rule by default").
+pub const DEFAULT_STEP_TOL: f64 = 0.045;
+
+/// The flow rule of a run unless told otherwise (`--flow`): the midpoint rule,
+/// whose step error is of second order. [`SolverSettings::default`] keeps
+/// backward Euler, the rule of the FEniCSx references and of every run
+/// recorded before the option.
+pub const DEFAULT_FLOW: FlowRule = FlowRule::Midpoint;
 
 /// The most CG iterations a Newton correction may take with an earlier factor
 /// (`--krylov-iterations`) before it is factorised anew.
@@ -227,7 +239,7 @@ impl RunConfig {
             symmetry: SolverSettings::default().symmetry,
             contact_rule: FaceRule::Three,
             substeps: SolverSettings::default().substeps,
-            flow: SolverSettings::default().flow,
+            flow: DEFAULT_FLOW,
         }
     }
 
@@ -303,9 +315,9 @@ impl RunConfig {
         check_substeps(self.substeps)?;
         if self.flow == FlowRule::Midpoint && self.substeps > 1 {
             return Err(InputError::Option {
-                name: "flow",
-                value: "midpoint".into(),
-                why: "takes no --substeps (the midpoint rule integrates the whole step)",
+                name: "substeps",
+                value: self.substeps.to_string(),
+                why: MIDPOINT_SUBSTEPS,
             });
         }
         if let Some(tol) = self.step_tol {

@@ -74,7 +74,7 @@ pub struct StudyDefinition {
     /// given: the run's default, 1.
     pub substeps: Option<usize>,
     /// The flow rule of every case, `"backward-euler"` or `"midpoint"`
-    /// (`RunConfig::flow`); none given: the run's default, backward Euler.
+    /// (`RunConfig::flow`); none given: the run's default, the midpoint rule.
     pub flow: Option<crate::material::FlowRule>,
     #[serde(default)]
     pub unconfined: bool,

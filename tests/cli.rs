@@ -175,12 +175,12 @@ fn bad_numeric_options_are_rejected() {
             false,
         );
     }
-    // The midpoint flow rule integrates the whole step: no sub-steps with it.
-    rejects(
-        &["--ratio", "5:5:2", "--flow", "midpoint", "--substeps", "4"],
-        "invalid option --flow midpoint: takes no --substeps (the midpoint rule integrates the whole step)",
-        false,
-    );
+    // The midpoint flow rule, the default, integrates the whole step: sub-steps
+    // are backward Euler's, and the error says how to ask for them.
+    let midpoint_substeps = "invalid option --substeps 4: sub-steps integrate backward Euler's flow: add --flow \
+        backward-euler (the midpoint rule, the default, takes the whole step)";
+    rejects(&["--ratio", "5:5:2", "--substeps", "4"], midpoint_substeps, false);
+    rejects(&["--ratio", "5:5:2", "--flow", "midpoint", "--substeps", "4"], midpoint_substeps, false);
     rejects(&["--ratio", "5:5:2", "--flow", "radial"], "invalid value 'radial' for '--flow <FLOW>'", true);
     // Error-controlled steps are the default; `off` turns them off, any other
     // text is rejected naming the choices.
@@ -374,9 +374,10 @@ fn a_short_run_writes_a_self_describing_directory() {
     let isa = serde_json::to_value(triaxfem::solver::finite::Isa::best()).unwrap();
     assert_eq!(summary["element_kernel"], isa);
     assert!(["avx2", "portable"].contains(&isa.as_str().unwrap()));
-    // Error-controlled steps by default; `--step-tol off` is the iteration-count
-    // stepping, and the summary says which.
-    assert_eq!(summary["inputs"]["step_tol"], 0.03);
+    // Error-controlled steps and the midpoint rule by default; `--step-tol off`
+    // is the iteration-count stepping, and the summary says which.
+    assert_eq!(summary["inputs"]["step_tol"], 0.045);
+    assert_eq!(summary["inputs"]["flow"], "midpoint");
     let off = dir.join("off").display().to_string();
     let (code, _, stderr) = short_run(&off, &["--step-tol", "off", "--vtk", "off"]);
     assert_eq!(code, 0, "{stderr}");
@@ -447,8 +448,10 @@ fn a_closed_pipe_on_standard_error_does_not_stop_a_run() {
 }
 
 /// Requirement: a run's directory says why its steps were cut back. Forced by a
-/// first step of the whole way (`--steps 1 --max-step 0.06` to ε = 0.06 on
-/// `coarse`), which fails and is halved: `summary.json` lists every failed
+/// first step of the whole way (`--steps 1 --max-step 0.1` to ε = 0.1 on
+/// `coarse`), which fails and is halved (twice, measured; with backward Euler
+/// a whole way of 0.06 failed too, but the midpoint rule, the default,
+/// converges there in 14 Newton iterations): `summary.json` lists every failed
 /// attempt (as many as the cutbacks) with its step, start, increment and cause,
 /// and the progress warning names the same cause.
 #[test]
@@ -456,7 +459,7 @@ fn a_runs_summary_lists_its_failed_attempts_and_their_causes() {
     let dir = temp_dir("cli-failed");
     let out = dir.join("r").display().to_string();
     let mut args: Vec<&str> =
-        "--ratio 5:5:2 --mesh coarse --max-strain 0.06 --steps 1 --max-step 0.06 --vtk off --out".split(' ').collect();
+        "--ratio 5:5:2 --mesh coarse --max-strain 0.1 --steps 1 --max-step 0.1 --vtk off --out".split(' ').collect();
     args.push(&out);
     let (code, _, stderr) = triaxfem(&args);
     assert_eq!(code, 0, "{stderr}");
@@ -469,11 +472,12 @@ fn a_runs_summary_lists_its_failed_attempts_and_their_causes() {
     let first = &attempts[0];
     assert_eq!(first["step"], 1);
     assert_eq!(first["from_strain"], 0.0);
-    assert_eq!(first["increment"], 0.06);
+    assert_eq!(first["increment"], 0.1);
     assert_eq!(first["retry"], false, "the first step has nothing to extrapolate, so nothing to retry");
     let cause = first["reason"].as_str().unwrap();
     assert!(!cause.is_empty());
-    let last = attempts.last().unwrap()["reason"].as_str().unwrap();
+    // The warning of step 1 names step 1's last cause (a later step may fail too).
+    let last = attempts.iter().rfind(|a| a["step"] == 1).unwrap()["reason"].as_str().unwrap();
     let warning = stderr.lines().find(|l| l.starts_with("warning: step 1 ")).expect("a cutback warning");
     assert!(warning.ends_with(&format!("last cause: {last}")), "{warning}");
 }

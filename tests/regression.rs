@@ -24,10 +24,19 @@
 //! convergence (`SolverSettings::newton_damping`, another path to each step's
 //! solution): the same 113 steps, 442 → 454 Newton iterations, step ends within
 //! 2.3e-6 of the strain, forces within 7.7e-6 of their column's largest.
+//! Since the midpoint rule and `--step-tol 0.045` became the default, that
+//! history is the one of `--flow backward-euler --step-tol 0.03`, and both
+//! fixtures above are pinned to backward Euler, the rule they were recorded
+//! with.
+//!
+//! **The default run since the midpoint rule** (`--flow midpoint` at
+//! `--step-tol 0.045`): its history on `coarse`, recorded when they became
+//! the default, must come out bit for bit.
 
 mod common;
 
 use triaxfem::config::MaterialParams;
+use triaxfem::material::FlowRule;
 use triaxfem::output::vtk::VtkOutput;
 use triaxfem::run::{execute, RunConfig};
 
@@ -37,21 +46,40 @@ use triaxfem::run::{execute, RunConfig};
 #[test]
 fn iteration_count_stepping_on_coarse_is_bit_identical_to_the_recorded_history() {
     let out = common::temp_dir("regression-5-5-2");
-    let history = history_of(RunConfig { symmetry: false, step_tol: None, ..case_on_coarse(&out) });
+    let history = history_of(RunConfig { symmetry: false, step_tol: None, ..backward_euler_on_coarse(&out) });
     common::assert_history_matches_fixture("history-5-5-2-ca-coarse.csv", &history);
 }
 
-/// Requirement (issue 16, error-controlled steps by default): the default run,
-/// `--ratio 5:5:2` (CA) on `coarse` to D = 0.95, with the steps `RunConfig::new`
-/// chooses, gives step for step the history recorded when error-controlled
-/// steps of 0.03 became the default, bit for bit.
+/// Requirement (issue 16, error-controlled steps): `--ratio 5:5:2 --flow
+/// backward-euler --step-tol 0.03` (CA) on `coarse` to D = 0.95, the default
+/// run from when error-controlled steps of 0.03 became the default until the
+/// midpoint rule did, gives step for step the history recorded then, bit for
+/// bit.
+#[test]
+fn backward_euler_at_three_hundredths_on_coarse_is_bit_identical_to_its_recorded_history() {
+    let out = common::temp_dir("regression-5-5-2-step-tol");
+    let history = history_of(RunConfig { step_tol: Some(0.03), ..backward_euler_on_coarse(&out) });
+    common::assert_history_matches_fixture("history-5-5-2-ca-coarse-step-tol.csv", &history);
+}
+
+/// Requirement (issue 16, step accuracy by default): the default run,
+/// `--ratio 5:5:2` (CA) on `coarse` to D = 0.95 with what `RunConfig::new`
+/// chooses (the midpoint rule, error-controlled steps of 0.045), gives step
+/// for step the history recorded when those became the default, bit for bit.
 #[test]
 fn default_run_on_coarse_is_bit_identical_to_its_recorded_history() {
-    let out = common::temp_dir("regression-5-5-2-step-tol");
+    let out = common::temp_dir("regression-5-5-2-midpoint");
     let config = case_on_coarse(&out);
-    assert_eq!(config.step_tol, Some(0.03), "a run's default steps are error-controlled");
+    assert_eq!(config.step_tol, Some(0.045), "a run's default steps are error-controlled");
+    assert_eq!(config.flow, FlowRule::Midpoint, "a run's default flow rule is the midpoint rule");
     let history = history_of(config);
-    common::assert_history_matches_fixture("history-5-5-2-ca-coarse-step-tol.csv", &history);
+    common::assert_history_matches_fixture("history-5-5-2-ca-coarse-midpoint.csv", &history);
+}
+
+/// [`case_on_coarse`] with backward Euler, the flow rule its fixtures were
+/// recorded with.
+fn backward_euler_on_coarse(out: &std::path::Path) -> RunConfig {
+    RunConfig { flow: FlowRule::BackwardEuler, ..case_on_coarse(out) }
 }
 
 /// `--ratio 5:5:2` (CA) on `coarse` to D = 0.95 with a run's defaults, into
@@ -81,7 +109,7 @@ fn history_of(config: RunConfig) -> String {
 #[test]
 fn the_symmetric_solve_follows_the_recorded_octant_history() {
     let out = common::temp_dir("regression-5-5-2-symmetric");
-    let config = RunConfig { step_tol: None, ..case_on_coarse(&out) };
+    let config = RunConfig { step_tol: None, ..backward_euler_on_coarse(&out) };
     assert!(config.symmetry, "the reduced symmetric solve is a run's default");
     let history = history_of(config);
     let tol = triaxfem::solver::stepper::SolverSettings::default().residual_tol;
@@ -89,4 +117,23 @@ fn the_symmetric_solve_follows_the_recorded_octant_history() {
     eprintln!("largest relative difference from the octant history: {worst:.2e}");
     let records = triaxfem::output::read_history(&out.join("history.csv")).unwrap();
     assert!(records.iter().all(|r| r.force[0] == r.force[1]), "F_x = F_y bit for bit");
+}
+
+/// Requirement (no result changes silently): a run recorded before the
+/// midpoint rule and error-controlled steps became the default — its
+/// checkpoint header lacks the `flow` and `step_tol` keys, as every header
+/// written before those options did — resumes with backward Euler and the
+/// iteration-count stepping it ran with, not with today's defaults.
+#[test]
+fn a_run_recorded_before_todays_defaults_resumes_with_what_it_ran_with() {
+    let config = case_on_coarse(std::path::Path::new("unused"));
+    assert_eq!((config.flow, config.step_tol), (FlowRule::Midpoint, Some(0.045)), "today's defaults");
+    let mut header = serde_json::to_value(&config).unwrap();
+    for key in ["flow", "step_tol", "substeps"] {
+        assert!(header.as_object_mut().unwrap().remove(key).is_some(), "a header records {key}");
+    }
+    let old: RunConfig = serde_json::from_value(header).unwrap();
+    assert_eq!(old.flow, FlowRule::BackwardEuler);
+    assert_eq!(old.step_tol, None);
+    assert_eq!(old.substeps, 1);
 }

@@ -160,7 +160,7 @@ fn error_controlled_steps_at_three_hundredths_keep_the_error_the_study_measured(
 }
 
 /// Requirement (issue 16, step accuracy): four return-map sub-steps where a
-/// point flows (`--substeps 4`) cut the step error at the default tolerance.
+/// point flows (`--substeps 4`) cut backward Euler's step error at 0.03.
 /// With `--step-tol 0.03`, every force on 5:5:5 to D = 0.95 stays within the
 /// error the study measured for that setting (at most 0.57 %, at D = 0.95;
 /// docs/verification.md, "Sub-stepping with the whole step's tangent"), with
@@ -170,16 +170,20 @@ fn error_controlled_steps_at_three_hundredths_keep_the_error_the_study_measured(
 /// 107) and Newton needs at most a third more iterations (measured 493
 /// against 375).
 #[test]
-fn four_return_map_substeps_cut_the_step_error_of_the_default_tolerance() {
-    at_the_default_tolerance(SolverSettings { substeps: 4, ..Default::default() }, 0.0057 + 0.0015);
+fn four_return_map_substeps_cut_backward_eulers_step_error_at_three_hundredths() {
+    at_three_hundredths(SolverSettings { substeps: 4, ..Default::default() }, 0.0057 + 0.0015);
 }
 
-/// The check of the sub-steps' and the midpoint rule's tests: 5:5:5 on
-/// `coarse` with `base` at `--step-tol 0.03`, every force within `bound` of
-/// the step-converged curve, in at most a third more Newton iterations than
-/// backward Euler's 375 there.
-fn at_the_default_tolerance(base: SolverSettings, bound: f64) {
-    let study = study_with("5:5:5", base.error_controlled(0.03), 1.0);
+/// The check of the sub-steps' test: 5:5:5 on `coarse` with `base` at
+/// `--step-tol 0.03`, [`within`] `bound`.
+fn at_three_hundredths(base: SolverSettings, bound: f64) {
+    within(&study_with("5:5:5", base.error_controlled(0.03), 1.0), bound);
+}
+
+/// Every force of `study` within `bound` of the step-converged curve, in at
+/// most a third more Newton iterations than backward Euler's 375 on 5:5:5 at
+/// `--step-tol 0.03`.
+fn within(study: &Study, bound: f64) {
     assert!(study.worst <= bound, "largest force error {:.3} %", 100.0 * study.worst);
     eprintln!("Newton iterations: {}", study.newton_iterations);
     assert!(study.newton_iterations <= 375 * 4 / 3, "{} Newton iterations", study.newton_iterations);
@@ -193,7 +197,7 @@ fn at_the_default_tolerance(base: SolverSettings, bound: f64) {
 /// four sub-steps, `--step-tol 0.025` and steps of at most 0.003"). This is
 /// 5:1:1 to ε = 0.15, where steps of up to 0.01 made its largest error. The
 /// bound is the study's 0.33 % up to that strain plus the reference's 0.15 %.
-/// Backward Euler at the default tolerance (1.46 % at ε = 0.15) fails it, and
+/// Backward Euler at 0.03 (1.46 % at ε = 0.15) fails it, and
 /// so do the four sub-steps at 0.03 with steps of up to 0.01 (0.74 %).
 #[test]
 fn four_substeps_with_a_capped_step_keep_five_to_one_within_half_a_percent() {
@@ -271,22 +275,23 @@ fn resumes_bit_identically(base: SolverSettings) -> Vec<triaxfem::solver::steppe
     whole.history
 }
 
-/// Requirement (issue 16, step accuracy within 0.5 % at the default's cost):
-/// the midpoint flow rule (`--flow midpoint`) at the default tolerance
-/// `--step-tol 0.03` keeps every force on 5:5:5 to D = 0.95 within the error
-/// the study measured for it (at most 0.20 %, at ε = 0.15; docs/verification.md,
-/// "The midpoint flow rule"), with the reference's own 0.15 % added: 0.35 %,
-/// which backward Euler at the same tolerance (1.39 %) and four sub-steps
-/// (0.57 %, the tests above) fail. Its tangent is the midpoint update's own
-/// with `n ⊗ n` for the consistent `n ⊗ v`, so Newton stays close to backward
-/// Euler's count (measured 451 against 375 iterations, 267 against 254
+/// Requirement (issue 16, step accuracy within 0.5 % by default): a run's
+/// defaults, the midpoint flow rule at `--step-tol 0.045`, keep every force on
+/// 5:5:5 to D = 0.95 within the error the study measured for them (at most
+/// 0.34 %, at ε = 0.10; docs/verification.md, "The midpoint flow rule by
+/// default"), with the reference's own 0.15 % added: 0.49 %, which backward
+/// Euler at 0.03 (1.39 %) and four sub-steps (0.57 %, the tests above) fail.
+/// The midpoint rule's tangent is its own update's with `n ⊗ n` for the
+/// consistent `n ⊗ v`, so Newton stays close to backward Euler's count at
+/// 0.03 (measured 395 against 375 iterations, 241 against 254
 /// factorisations); the bound allows a third more, the sub-steps' allowance.
-/// With backward Euler's tangent instead the rule took 842 iterations
+/// With backward Euler's tangent instead the rule took 842 iterations at 0.03
 /// (measured), which the bound catches.
 #[test]
-fn the_midpoint_flow_rule_keeps_every_force_within_the_error_the_study_measured() {
-    let flow = triaxfem::material::FlowRule::Midpoint;
-    at_the_default_tolerance(SolverSettings { flow, ..Default::default() }, 0.0020 + 0.0015);
+fn the_runs_defaults_keep_every_force_within_half_a_percent_of_the_converged_curve() {
+    let defaults = SolverSettings { flow: triaxfem::run::DEFAULT_FLOW, ..Default::default() };
+    let study = study_with("5:5:5", defaults.error_controlled(triaxfem::run::DEFAULT_STEP_TOL), 1.0);
+    within(&study, 0.0034 + 0.0015);
 }
 
 /// Requirement: a midpoint run resumes bit for bit too. The midpoint rule

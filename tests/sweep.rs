@@ -156,17 +156,22 @@ fn contact_points_apply_to_every_case_and_bad_counts_are_rejected() {
 }
 
 /// Requirement (the midpoint flow rule in studies): `flow` (a study key and
-/// `--flow`) sets the flow rule of every case, backward Euler unless given;
-/// with sub-steps it is a study error naming the case, before any case runs.
+/// `--flow`) sets the flow rule of every case, the midpoint rule (the run's
+/// default) unless given; sub-steps with it, given or by default, are a study
+/// error naming the case, before any case runs.
 #[test]
 fn the_flow_rule_applies_to_every_case_with_the_runs_default() {
     use triaxfem::material::FlowRule;
     let def = |flow| StudyDefinition { flow, ..Default::default() };
-    assert_eq!(per_case(def(None), |c| c.flow), [FlowRule::BackwardEuler; 2]);
-    assert_eq!(per_case(def(Some(FlowRule::Midpoint)), |c| c.flow), [FlowRule::Midpoint; 2]);
-    let with_substeps = StudyDefinition { substeps: Some(4), ..def(Some(FlowRule::Midpoint)) };
-    let Err(err) = two_ratios(with_substeps) else { panic!("midpoint with sub-steps is rejected") };
-    assert!(err.to_string().contains("takes no --substeps"), "{err}");
+    assert_eq!(per_case(def(None), |c| c.flow), [FlowRule::Midpoint; 2]);
+    assert_eq!(per_case(def(Some(FlowRule::BackwardEuler)), |c| c.flow), [FlowRule::BackwardEuler; 2]);
+    for flow in [None, Some(FlowRule::Midpoint)] {
+        let with_substeps = StudyDefinition { substeps: Some(4), ..def(flow) };
+        let Err(err) = two_ratios(with_substeps) else { panic!("midpoint with sub-steps is rejected") };
+        assert!(err.to_string().contains(triaxfem::run::MIDPOINT_SUBSTEPS), "{err}");
+    }
+    let backward_euler = StudyDefinition { substeps: Some(4), ..def(Some(FlowRule::BackwardEuler)) };
+    assert_eq!(per_case(backward_euler, |c| c.substeps), [4; 2]);
     let dir = temp_dir("sweep-flow");
     let path = dir.join("study.toml");
     std::fs::write(&path, "flow = \"midpoint\"\n").unwrap();
@@ -183,7 +188,9 @@ fn the_flow_rule_applies_to_every_case_with_the_runs_default() {
 #[test]
 fn substeps_apply_to_every_case_with_the_runs_default() {
     let def = |substeps| StudyDefinition { substeps, ..Default::default() };
-    let counts = |n| per_case(def(n), |c| c.substeps);
+    let counts = |n| {
+        per_case(StudyDefinition { flow: Some(triaxfem::material::FlowRule::BackwardEuler), ..def(n) }, |c| c.substeps)
+    };
     assert_eq!(counts(None), [1; 2]);
     assert_eq!(counts(Some(4)), [4; 2]);
     assert_eq!(counts(Some(64)), [64; 2]);
@@ -208,14 +215,14 @@ fn substeps_apply_to_every_case_with_the_runs_default() {
 }
 
 /// Requirement (issue 16, error-controlled steps by default): a study's cases
-/// step as a run does, with the step tolerance 0.03, unless `step_tol` (a study
+/// step as a run does, with the step tolerance 0.045, unless `step_tol` (a study
 /// key and `--step-tol`) gives another or `"off"`; a text that is neither is a
 /// one-line study-file error naming the key.
 #[test]
 fn step_tolerances_apply_to_every_case_with_the_runs_default() {
     use triaxfem::run::StepTol;
     let tols = |step_tol: Option<StepTol>| per_case(StudyDefinition { step_tol, ..Default::default() }, |c| c.step_tol);
-    assert_eq!(tols(None), [Some(0.03); 2]);
+    assert_eq!(tols(None), [Some(triaxfem::run::DEFAULT_STEP_TOL); 2]);
     assert_eq!(tols(Some(StepTol(Some(0.008)))), [Some(0.008); 2]);
     assert_eq!(tols(Some("off".parse().unwrap())), [None; 2]);
     let dir = common::temp_dir("sweep-step-tol");
@@ -451,16 +458,18 @@ fn sweeps_resume_after_a_kill_and_shards_merge_to_the_same_results() {
     assert_eq!(code, 0, "{stderr}");
     assert!(!stderr.contains("already complete"), "three-point cases were taken for six-point ones: {stderr}");
     assert_ne!(sweep_csv(&whole), reference, "six contact points moved no force");
-    // So are other return-map sub-steps, and each case's summary records them.
-    // The sub-steps reach every case's runs: each final F_x moves from backward
-    // Euler's by more than Newton's tolerances could move it (measured
-    // 5.4e-4 to 4.8e-3 relative; the tolerances move forces by at most 7e-6).
-    let (code, _, stderr) = triaxfem(&study_args(&whole_s, &["--substeps", "4"]));
+    // So are another flow rule and return-map sub-steps (backward Euler's), and
+    // each case's summary records them. They reach every case's runs: each
+    // final F_x moves from the midpoint rule's by more than Newton's
+    // tolerances could move it (measured 2.8e-4 to 4.2e-3 relative; the tolerances move
+    // forces by at most 7e-6).
+    let (code, _, stderr) = triaxfem(&study_args(&whole_s, &["--flow", "backward-euler", "--substeps", "4"]));
     assert_eq!(code, 0, "{stderr}");
-    assert!(!stderr.contains("already complete"), "backward-Euler cases were taken for sub-stepped ones: {stderr}");
+    assert!(!stderr.contains("already complete"), "midpoint cases were taken for sub-stepped ones: {stderr}");
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(first.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["inputs"]["substeps"], 4, "{}", summary["inputs"]);
+    assert_eq!(summary["inputs"]["flow"], "backward-euler", "{}", summary["inputs"]);
     let final_fx = |csv: &str| -> Vec<(String, f64)> {
         let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
         let at = header.iter().position(|h| *h == "final_force_x_N").unwrap();
@@ -472,12 +481,13 @@ fn sweeps_resume_after_a_kill_and_shards_merge_to_the_same_results() {
             })
             .collect()
     };
-    for ((case, sub_stepped), (same, backward_euler)) in final_fx(&sweep_csv(&whole)).iter().zip(final_fx(&reference)) {
+    for ((case, sub_stepped), (same, midpoint)) in final_fx(&sweep_csv(&whole)).iter().zip(final_fx(&reference)) {
         assert_eq!(case, &same, "the rows of one case side by side");
-        let moved = (sub_stepped - backward_euler).abs() / backward_euler;
+        let moved = (sub_stepped - midpoint).abs() / midpoint;
+        eprintln!("{case}: F_x {sub_stepped} sub-stepped backward Euler, {midpoint} midpoint, {moved:.1e} relative");
         assert!(
             moved > 1e-4,
-            "{case}: four sub-steps moved F_x by only {moved:.1e} ({sub_stepped} vs {backward_euler})"
+            "{case}: the sub-stepped backward Euler moved F_x by only {moved:.1e} ({sub_stepped} vs {midpoint})"
         );
     }
 

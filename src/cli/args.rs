@@ -164,12 +164,12 @@ impl MaterialArgs {
 pub struct SolverArgs {
     /// Error-controlled steps: size each step so that the estimated error of the
     /// plastic flow's backward-Euler update, relative to the step's plastic
-    /// increment, is this value (still at most --max-step). The default, 0.03,
-    /// keeps every punch force within 1.2–1.5 % of the step-converged curve
-    /// (coarse 5:5:5, 5:5:2, 5:1:1; medium 5:5:2); 0.008 within 0.39 %, at about
-    /// four times the steps; `off`: steps grow after easy Newton solves and halve
-    /// after failures (the stepping before 0.03 became the default: errors of
-    /// 2.5–3.8 %) (docs/verification.md, "Error-controlled steps")
+    /// increment, is this value (still at most --max-step). The default, 0.045,
+    /// keeps every punch force within 0.35 % of the step-converged curve with the
+    /// default --flow midpoint (coarse 5:5:5, 5:5:2, 5:1:1; medium 5:5:2);
+    /// backward Euler at 0.03 is 1.2–1.5 % off, at 0.008 0.39 %; `off`: steps
+    /// grow after easy Newton solves and halve after failures (docs/verification.md,
+    /// "Error-controlled steps", "The midpoint flow rule by default")
     #[arg(long, allow_negative_numbers = true, default_value_t = triaxfem::run::StepTol::DEFAULT)]
     pub step_tol: triaxfem::run::StepTol,
     /// Threads for assembly, CG and the factorisation, 1 to 256 (default: all
@@ -193,18 +193,20 @@ pub struct SolverArgs {
     /// Sub-steps of the return map where a point flows: the plastic flow of a
     /// load step is integrated in N backward-Euler steps along the step's
     /// strain chord, which follows the flow direction as it turns within the
-    /// step. 4 cuts the step error of the default tolerance two to three times
-    /// (5:5:2 within 0.5 % of the step-converged curve) for about 1.5 × the run
-    /// time (docs/verification.md, "Sub-stepping with the whole step's
-    /// tangent"). 1: backward Euler over the whole step.
+    /// step. With --flow backward-euler only (the default midpoint rule takes
+    /// the whole step): 4 cuts backward Euler's step error at --step-tol 0.03
+    /// two to three times for about 1.5 × the run time (docs/verification.md,
+    /// "Sub-stepping with the whole step's tangent"). 1: one update over the
+    /// whole step.
     #[arg(long, default_value_t = triaxfem::solver::stepper::SolverSettings::default().substeps)]
     pub substeps: usize,
-    /// The flow rule of a load step: backward-euler (the flow direction at the
-    /// step's end; its step error is of first order) or midpoint (the direction
-    /// at the step's midpoint, second order: within 0.5 % of the step-converged
-    /// curve at the default tolerance, docs/verification.md, "The midpoint flow
-    /// rule"). Takes no --substeps.
-    #[arg(long, value_enum, default_value = "backward-euler")]
+    /// The flow rule of a load step: midpoint (the direction at the step's
+    /// midpoint, second order: within 0.5 % of the step-converged curve at the
+    /// default tolerance, docs/verification.md, "The midpoint flow rule by
+    /// default") or backward-euler (the direction at the step's end, first
+    /// order; the rule of runs before midpoint became the default, which took
+    /// --step-tol 0.03). --substeps needs backward-euler.
+    #[arg(long, value_enum, default_value = "midpoint")]
     pub flow: FlowArg,
 }
 
@@ -286,7 +288,7 @@ pub struct SweepArgs {
     #[arg(long)]
     pub max_step: Option<f64>,
     /// Error-controlled steps per case, a tolerance or `off` (see `run`; default
-    /// 0.03).
+    /// 0.045).
     #[arg(long, allow_negative_numbers = true)]
     pub step_tol: Option<triaxfem::run::StepTol>,
     /// Contact points per curved face, 3 or 6 (see `run`; default 3).
@@ -295,8 +297,8 @@ pub struct SweepArgs {
     /// Return-map sub-steps where a point flows, 1 to 64 (see `run`; default 1).
     #[arg(long)]
     pub substeps: Option<usize>,
-    /// The flow rule of every case, backward-euler or midpoint (see `run`;
-    /// default backward-euler).
+    /// The flow rule of every case, midpoint or backward-euler (see `run`;
+    /// default midpoint).
     #[arg(long, value_enum)]
     pub flow: Option<FlowArg>,
     /// Remove the punches whose ratio entry is zero.

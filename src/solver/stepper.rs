@@ -282,7 +282,9 @@ pub enum SetupError {
     Linear(#[from] LinearError),
     #[error("the material has no midpoint flow rule (--flow midpoint)")]
     NoMidpointRule,
-    #[error("the midpoint flow rule takes no return-map sub-steps (--substeps {0})")]
+    #[error(
+        "the midpoint flow rule takes no return-map sub-steps (--substeps {0}; they integrate backward Euler's flow)"
+    )]
     MidpointSubsteps(usize),
     #[error("contact surface: {0}")]
     Contact(#[from] super::sparse::FaceOffPattern),
