@@ -1046,6 +1046,8 @@ pub fn model_run(mesh: &Mesh, key: &RunKey, guide: Option<&[(f64, Vec<f64>)]>) -
         displacements: Vec::new(),
     };
     let ratio = LoadRatio { rates: key.rates };
+    // Backward Euler, not a run's midpoint default: the cached runs and the
+    // first-order extrapolation assume it (docs/fit.md, "The model's step error").
     let settings = SolverSettings::default();
     match Simulation::new(mesh, material.model(), ratio, key.unconfined, settings) {
         Err(e) => out.failed = Some(e.to_string()),

@@ -23,6 +23,9 @@ pub struct SolverSettings {
     pub substeps: usize,
     /// The flow rule of a step (`--flow`): backward Euler, or the midpoint rule
     /// (then with one sub-step). See [`crate::solver::finite::update_point`].
+    /// `Default` has backward Euler (the rule of the FEniCSx references and of
+    /// the settings every test states its steps against); a run's default is
+    /// [`crate::run::DEFAULT_FLOW`], the midpoint rule.
     pub flow: FlowRule,
     /// Largest admissible penetration after the Uzawa loop, relative to R.
     pub penetration_tol: f64,
