@@ -206,7 +206,7 @@ pub struct SolverArgs {
     /// default") or backward-euler (the direction at the step's end, first
     /// order; the rule of runs before midpoint became the default, which took
     /// --step-tol 0.03). --substeps needs backward-euler.
-    #[arg(long, value_enum, default_value = "midpoint")]
+    #[arg(long, value_enum, default_value_t = FlowArg::of(triaxfem::run::DEFAULT_FLOW))]
     pub flow: FlowArg,
 }
 
@@ -419,6 +419,14 @@ pub enum FlowArg {
 }
 
 impl FlowArg {
+    /// The option's value of `rule` (the default's, [`triaxfem::run::DEFAULT_FLOW`]).
+    pub fn of(rule: triaxfem::material::FlowRule) -> Self {
+        match rule {
+            triaxfem::material::FlowRule::BackwardEuler => FlowArg::BackwardEuler,
+            triaxfem::material::FlowRule::Midpoint => FlowArg::Midpoint,
+        }
+    }
+
     pub fn rule(self) -> triaxfem::material::FlowRule {
         match self {
             FlowArg::BackwardEuler => triaxfem::material::FlowRule::BackwardEuler,
