@@ -243,6 +243,31 @@ impl RunConfig {
         }
     }
 
+    /// The solver settings of this run: its options on top of
+    /// [`SolverSettings::default`], with [`SolverSettings::error_controlled`]
+    /// where its steps are. What [`execute`] runs, and what a test of a run's
+    /// defaults takes from [`RunConfig::new`].
+    pub fn solver_settings(&self) -> SolverSettings {
+        let settings = SolverSettings {
+            element: self.element,
+            threads: self.threads,
+            krylov_max_iterations: self.krylov_iterations,
+            max_step: self.max_step,
+            debug_newton: self.debug_newton,
+            method: self.method,
+            symmetry: self.symmetry,
+            fresh_factor_every: self.checkpoint_every,
+            contact_rule: self.contact_rule,
+            substeps: self.substeps,
+            flow: self.flow,
+            ..Default::default()
+        };
+        match self.step_tol {
+            Some(tol) => settings.error_controlled(tol),
+            None => settings,
+        }
+    }
+
     /// The default run directory: `results/<ratio>-<material>-<mesh>/`, with
     /// `-unconfined` or the packing (`-bcc`, `-fcc`) after the ratio.
     pub fn default_out(ratio: &LoadRatio, material: &str, mesh: &str, unconfined: bool, packing: Packing) -> PathBuf {
@@ -487,24 +512,7 @@ pub fn execute_from(
     config.validate()?;
     prepare_out(&config.out, resume.is_some())?;
     let mesh = load_mesh(&config.mesh, config.material.radius)?;
-    let settings = SolverSettings {
-        element: config.element,
-        threads: config.threads,
-        krylov_max_iterations: config.krylov_iterations,
-        max_step: config.max_step,
-        debug_newton: config.debug_newton,
-        method: config.method,
-        symmetry: config.symmetry,
-        fresh_factor_every: config.checkpoint_every,
-        contact_rule: config.contact_rule,
-        substeps: config.substeps,
-        flow: config.flow,
-        ..Default::default()
-    };
-    let settings = match config.step_tol {
-        Some(tol) => settings.error_controlled(tol),
-        None => settings,
-    };
+    let settings = config.solver_settings();
     let mut sim = match &config.path {
         None => Simulation::new(&mesh, config.material.model(), config.ratio.clone(), config.unconfined, settings)?,
         Some(spec) => {

@@ -289,8 +289,9 @@ fn resumes_bit_identically(base: SolverSettings) -> Vec<triaxfem::solver::steppe
 /// (measured), which the bound catches.
 #[test]
 fn the_runs_defaults_keep_every_force_within_half_a_percent_of_the_converged_curve() {
-    let defaults = SolverSettings { flow: triaxfem::run::DEFAULT_FLOW, ..Default::default() };
-    let study = study_with("5:5:5", defaults.error_controlled(triaxfem::run::DEFAULT_STEP_TOL), 1.0);
+    let ca = MaterialParams::preset("ca").unwrap();
+    let run = triaxfem::run::RunConfig::new("5:5:5".parse().unwrap(), ca, "coarse", "unused".into());
+    let study = study_with("5:5:5", run.solver_settings(), 1.0);
     within(&study, 0.0034 + 0.0015);
 }
 

@@ -459,17 +459,11 @@ fn sweeps_resume_after_a_kill_and_shards_merge_to_the_same_results() {
     assert!(!stderr.contains("already complete"), "three-point cases were taken for six-point ones: {stderr}");
     assert_ne!(sweep_csv(&whole), reference, "six contact points moved no force");
     // So are another flow rule and return-map sub-steps (backward Euler's), and
-    // each case's summary records them. They reach every case's runs: each
-    // final F_x moves from the midpoint rule's by more than Newton's
-    // tolerances could move it (measured 2.8e-4 to 4.2e-3 relative; the tolerances move
+    // each case's summary records them. Each reaches every case's runs: backward
+    // Euler moves each final F_x from the midpoint rule's, and four sub-steps
+    // move it from backward Euler's, by more than Newton's tolerances could
+    // (measured 8.2e-4 to 1.2e-2 and 5.3e-4 to 7.7e-3 relative; the tolerances move
     // forces by at most 7e-6).
-    let (code, _, stderr) = triaxfem(&study_args(&whole_s, &["--flow", "backward-euler", "--substeps", "4"]));
-    assert_eq!(code, 0, "{stderr}");
-    assert!(!stderr.contains("already complete"), "midpoint cases were taken for sub-stepped ones: {stderr}");
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(first.join("summary.json")).unwrap()).unwrap();
-    assert_eq!(summary["inputs"]["substeps"], 4, "{}", summary["inputs"]);
-    assert_eq!(summary["inputs"]["flow"], "backward-euler", "{}", summary["inputs"]);
     let final_fx = |csv: &str| -> Vec<(String, f64)> {
         let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
         let at = header.iter().position(|h| *h == "final_force_x_N").unwrap();
@@ -481,14 +475,25 @@ fn sweeps_resume_after_a_kill_and_shards_merge_to_the_same_results() {
             })
             .collect()
     };
-    for ((case, sub_stepped), (same, midpoint)) in final_fx(&sweep_csv(&whole)).iter().zip(final_fx(&reference)) {
-        assert_eq!(case, &same, "the rows of one case side by side");
-        let moved = (sub_stepped - midpoint).abs() / midpoint;
-        eprintln!("{case}: F_x {sub_stepped} sub-stepped backward Euler, {midpoint} midpoint, {moved:.1e} relative");
-        assert!(
-            moved > 1e-4,
-            "{case}: the sub-stepped backward Euler moved F_x by only {moved:.1e} ({sub_stepped} vs {midpoint})"
-        );
+    let mut before = reference.clone();
+    for (options, substeps) in
+        [(&["--flow", "backward-euler"][..], 1), (&["--flow", "backward-euler", "--substeps", "4"][..], 4)]
+    {
+        let (code, _, stderr) = triaxfem(&study_args(&whole_s, options));
+        assert_eq!(code, 0, "{options:?}: {stderr}");
+        assert!(!stderr.contains("already complete"), "{options:?}: earlier cases were taken for these: {stderr}");
+        let summary: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(first.join("summary.json")).unwrap()).unwrap();
+        assert_eq!(summary["inputs"]["substeps"], substeps, "{}", summary["inputs"]);
+        assert_eq!(summary["inputs"]["flow"], "backward-euler", "{}", summary["inputs"]);
+        let after = sweep_csv(&whole);
+        for ((case, now), (same, was)) in final_fx(&after).iter().zip(final_fx(&before)) {
+            assert_eq!(case, &same, "the rows of one case side by side");
+            let moved = (now - was).abs() / was;
+            eprintln!("{options:?} {case}: F_x {now} against {was}, {moved:.1e} relative");
+            assert!(moved > 1e-4, "{options:?} {case}: moved F_x by only {moved:.1e} ({now} vs {was})");
+        }
+        before = after;
     }
 
     // Killed after the first case finished, then rerun.
