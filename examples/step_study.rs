@@ -30,7 +30,9 @@
 //! (`solver::settings::LineSearch`), `--substeps=N` integrates the flow in N
 //! return-map sub-steps where a point flows (`SolverSettings::substeps`),
 //! `--flow=midpoint` integrates each step's flow with the midpoint rule
-//! (`SolverSettings::flow`), and the phase times are printed at the end.
+//! (`SolverSettings::flow`), `--symmetric-tail` keeps its symmetric tangent in
+//! Newton's tail too (`SolverSettings::exact_midpoint_tail` off), and the phase
+//! times are printed at the end.
 //!
 //! Prints `strain,fx,fy,fz,steps_since_last` (whole-particle forces, N) at each
 //! study strain, then the step count, counters, phase times and every failed
@@ -57,7 +59,7 @@ fn or_exit<T, E: std::fmt::Display>(result: Result<T, E>, what: &str) -> T {
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let flag = |name: &str| args.iter().any(|a| a == name);
-    let (elastic, double) = (flag("--elastic"), flag("--double"));
+    let (elastic, double, symmetric_tail) = (flag("--elastic"), flag("--double"), flag("--symmetric-tail"));
     let (ratio, mesh, delta) = match args.as_slice() {
         [r, m, d, ..] => (r, m, d),
         _ => fail("usage: step_study RATIO MESH|PATH DELTA [DELTA_LATE [FROM]]"),
@@ -110,6 +112,7 @@ fn main() {
             Some("midpoint") => FlowRule::Midpoint,
             Some(other) => fail(format!("--flow={other}: backward-euler or midpoint")),
         },
+        exact_midpoint_tail: !symmetric_tail,
         ..defaults
     };
     // Error-controlled steps come with their own Newton tolerances (as in a run);

@@ -308,9 +308,32 @@ fn the_midpoint_rule_is_the_radial_return_on_a_radial_path() {
     assert!(plastic_steps >= 10, "{plastic_steps} plastic steps");
 }
 
-/// Requirement: the midpoint rule's tangent (its own update's derivative with
+/// The committed state after nine of ten equal steps of `path` (t from 0 to
+/// 1, by the midpoint rule or by backward Euler), and the last step's `F` and
+/// committed `F`.
+fn last_step(
+    mat: &J2Hencky,
+    path: &dyn Fn(f64) -> Matrix3<f64>,
+    midpoint: bool,
+) -> (J2State, Matrix3<f64>, Matrix3<f64>) {
+    let n = 10;
+    let mut st = J2State::default();
+    for i in 1..n {
+        let (f, fc) = (path(i as f64 / n as f64), path((i - 1) as f64 / n as f64));
+        st = match midpoint {
+            true => mat.update_midpoint(&f, &fc, &st, false),
+            false => mat.update(&f, &st, false),
+        }
+        .unwrap()
+        .state;
+    }
+    (st, path(1.0), path((n - 1) as f64 / n as f64))
+}
+
+/// Requirement: the midpoint rule's symmetric tangent, the one of Newton's
+/// corrections far from convergence (its own update's derivative with
 /// `n ⊗ n` for the consistent `n ⊗ v`, and the step's rotation and the
-/// yield-entry point held fixed) is major-symmetric, and close to central
+/// yield-entry point held fixed), is major-symmetric, and close to central
 /// differences of the midpoint stress: measured 7.1e-4 relative on a radial
 /// path and 2.3e-3 on the turning one, where backward Euler's tangent is 3.2e-2
 /// and 3.7e-2 off (46 and 16 times farther). Bounds: twice the larger
@@ -322,18 +345,7 @@ fn the_midpoint_tangent_is_symmetric_and_close_to_finite_differences() {
     for (name, path, midpoint_history) in
         [("radial", &radial as &dyn Fn(f64) -> Matrix3<f64>, false), ("turning", &turning_path, true)]
     {
-        let n = 10;
-        let mut st = J2State::default();
-        for i in 1..n {
-            let (f, fc) = (path(i as f64 / n as f64), path((i - 1) as f64 / n as f64));
-            st = match midpoint_history {
-                true => mat.update_midpoint(&f, &fc, &st, false),
-                false => mat.update(&f, &st, false),
-            }
-            .unwrap()
-            .state;
-        }
-        let (f, fc) = (path(1.0), path((n - 1) as f64 / n as f64));
+        let (st, f, fc) = last_step(&mat, path, midpoint_history);
         let r = mat.update_midpoint(&f, &fc, &st, true).unwrap();
         let be = mat.update(&f, &st, true).unwrap();
         assert!(r.plastic, "{name}");
@@ -350,5 +362,97 @@ fn the_midpoint_tangent_is_symmetric_and_close_to_finite_differences() {
         eprintln!("{name}: midpoint tangent {err:.2e} from FD, backward Euler's {err_be:.2e}");
         assert!(err <= 4.6e-3, "{name}: {err:.2e}");
         assert!(err * 10.0 <= err_be, "{name}: {err:.2e} against backward Euler's {err_be:.2e}");
+    }
+}
+
+/// Requirement (Newton's quadratic tail with the midpoint rule): the midpoint
+/// rule's exact tangent ([`J2Hencky::update_midpoint_exact`]) is its update's
+/// derivative, the committed stress's rotation with the step and the start
+/// of flow within the step included: central differences (h = 1e-7, whose
+/// own error is about 1e-9 relative) agree to 5.9e-10 on a radial path,
+/// 1.5e-9 on the turning one, 1.6e-9 in a step whose flow starts within it
+/// (the committed state elastic) and 9.8e-10 in one that unloads from the
+/// yield surface before it flows ([`unloading_first`]), where backward Euler's
+/// tangent is 3.3e-2, 3.7e-2, 9.6e-3 and 7.3e-2 off and the symmetric
+/// approximation 7.1e-4 and 2.3e-3 on the first two (the test above). Bound
+/// 1e-7. Not major-symmetric: the skew part is measured at 2.8e-3, 5.5e-3 and
+/// 1.3e-1 of the largest entry on the last three (the flow direction depends on
+/// the trial stress), and must exceed 1e-3 there, so that a symmetrised
+/// tangent fails the test.
+/// Compression along x beyond yield up to t = 0.9; then a step back by 3 % of
+/// that compression (elastic unloading) with a shear twice the elastic range,
+/// whose chord leaves the yield surface inward first and flows again.
+fn unloading_first(t: f64) -> Matrix3<f64> {
+    let radial = |t: f64| Matrix3::from_diagonal(&Vector3::new((-0.06 * t).exp(), (0.03 * t).exp(), (0.03 * t).exp()));
+    match t < 0.95 {
+        true => radial(t),
+        false => radial(0.87) * Matrix3::new(1.0, 0.01, 0.0, 0.01, 1.0, 0.0, 0.0, 0.0, 1.0),
+    }
+}
+
+/// Requirement (Newton's tolerances, issue 16): the midpoint update is
+/// continuous in the committed state where a step from the yield surface
+/// first unloads and then flows. Two committed states that differ only by
+/// ±1e-9 in ε̄p lie just inside and just outside the yield surface; the flow
+/// starts where the chord leaves the surface for both, so their stresses
+/// differ by the flow stress's own change (measured: see the message; bound
+/// 1e-7 relative; measured 1.7e-10). A start of flow chosen by |s_n| against
+/// the radius alone took s_n for one and the exit point for the other: their
+/// stresses differed by 8.1e-2 (measured), and tightening Newton's
+/// tolerances tenfold moved the forces of a run by up to 1.2e-4, where they
+/// now move them by 1.0e-6 (docs/verification.md, "A start of flow continuous
+/// across the yield surface").
+#[test]
+fn the_midpoint_update_is_continuous_across_the_yield_surface() {
+    let mat = ca();
+    let mut st = J2State::default();
+    for i in 1..10 {
+        st = mat.update(&unloading_first(i as f64 / 10.0), &st, false).unwrap().state;
+    }
+    assert!(st.eqps > 0.0, "plastic before the step");
+    let (fc, f) = (unloading_first(0.9), unloading_first(1.0));
+    let tau = |delta: f64| {
+        let committed = J2State { eqps: st.eqps + delta, ..st };
+        let r = mat.update_midpoint(&f, &fc, &committed, false).unwrap();
+        assert!(r.plastic);
+        r.kirchhoff
+    };
+    let (inside, outside) = (tau(1e-9), tau(-1e-9));
+    let jump = (inside - outside).norm() / inside.norm();
+    eprintln!("stresses from either side of the yield surface differ by {jump:.2e}");
+    assert!(jump <= 1e-7, "{jump:.2e}");
+}
+
+#[test]
+fn the_exact_midpoint_tangent_is_its_updates_derivative() {
+    let mat = ca();
+    let radial = |t: f64| Matrix3::from_diagonal(&Vector3::new((-0.06 * t).exp(), (0.03 * t).exp(), (0.03 * t).exp()));
+    // Elastic up to t = 0.9 (the first yield is at about 0.5 % compression), then
+    // a step that turns and yields.
+    let entry = |t: f64| match t < 0.95 {
+        true => Matrix3::from_diagonal(&Vector3::new(1.0 - 0.004 * t, 1.0 + 0.0015 * t, 1.0 + 0.0015 * t)),
+        false => turning_path(0.3) * Matrix3::from_diagonal(&Vector3::new(0.996, 1.0015, 1.0015)),
+    };
+    for (name, path, midpoint_history) in [
+        ("radial", &radial as &dyn Fn(f64) -> Matrix3<f64>, false),
+        ("turning", &turning_path, true),
+        ("yield entry", &entry, true),
+        ("unloading first", &unloading_first, false),
+    ] {
+        let (st, f, fc) = last_step(&mat, path, midpoint_history);
+        let r = mat.update_midpoint_exact(&f, &fc, &st).unwrap();
+        let be = mat.update(&f, &st, true).unwrap();
+        assert!(r.plastic, "{name}");
+        let stress = |f: &Matrix3<f64>| mat.update_midpoint(f, &fc, &st, false).unwrap().first_piola;
+        let errors = tangents_error(&f, stress, &[&r.tangent, &be.tangent]);
+        let (err, err_be) = (errors[0], errors[1]);
+        let max = r.tangent.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
+        let skew = (0..9)
+            .flat_map(|a| (0..a).map(move |b| (a, b)))
+            .fold(0.0f64, |m, (a, b)| m.max((r.tangent[a][b] - r.tangent[b][a]).abs()))
+            / max;
+        eprintln!("{name}: midpoint tangent {err:.2e} from FD, backward Euler's {err_be:.2e}, skew part {skew:.2e}");
+        assert!(err <= 1e-7, "{name}: {err:.2e}");
+        assert!(name == "radial" || skew >= 1e-3, "{name}: skew part {skew:.2e}");
     }
 }

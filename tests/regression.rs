@@ -31,7 +31,12 @@
 //!
 //! **The default run since the midpoint rule** (`--flow midpoint` at
 //! `--step-tol 0.045`): its history on `coarse`, recorded when they became
-//! the default, must come out bit for bit.
+//! the default, must come out bit for bit. Recorded again when the midpoint
+//! rule's start of flow became continuous across the yield surface and its
+//! exact tangent came into Newton's tail (docs/verification.md, "A start of
+//! flow continuous across the yield surface"): 86 steps in both, 499 → 437
+//! Newton iterations, final forces 155.866 / 108.262 → 155.851 / 108.264 N
+//! (−9.7e-5 / +2.5e-5).
 
 mod common;
 
@@ -65,7 +70,8 @@ fn backward_euler_at_three_hundredths_on_coarse_is_bit_identical_to_its_recorded
 /// Requirement (issue 16, step accuracy by default): the default run,
 /// `--ratio 5:5:2` (CA) on `coarse` to D = 0.95 with what `RunConfig::new`
 /// chooses (the midpoint rule, error-controlled steps of 0.045), gives step
-/// for step the history recorded when those became the default, bit for bit.
+/// for step the history recorded when its start of flow became continuous,
+/// bit for bit.
 #[test]
 fn default_run_on_coarse_is_bit_identical_to_its_recorded_history() {
     let out = common::temp_dir("regression-5-5-2-midpoint");

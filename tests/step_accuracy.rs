@@ -281,10 +281,11 @@ fn resumes_bit_identically(base: SolverSettings) -> Vec<triaxfem::solver::steppe
 /// 0.34 %, at ε = 0.10; docs/verification.md, "The midpoint flow rule by
 /// default"), with the reference's own 0.15 % added: 0.49 %, which backward
 /// Euler at 0.03 (1.39 %) and four sub-steps (0.57 %, the tests above) fail.
-/// The midpoint rule's tangent is its own update's with `n ⊗ n` for the
-/// consistent `n ⊗ v`, so Newton stays close to backward Euler's count at
-/// 0.03 (measured 395 against 375 iterations, 241 against 254
-/// factorisations); the bound allows a third more, the sub-steps' allowance.
+/// Since the continuous start of flow and the exact tangent in Newton's tail
+/// the error is 0.31 % (measured) and Newton takes fewer iterations than
+/// backward Euler at 0.03 (354 against 375, 247 against 254 factorisations;
+/// 395 with the symmetric tangent throughout); the bound allows a third more
+/// than backward Euler, the sub-steps' allowance.
 /// With backward Euler's tangent instead the rule took 842 iterations at 0.03
 /// (measured), which the bound catches.
 #[test]

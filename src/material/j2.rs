@@ -91,6 +91,15 @@ impl Material for J2Hencky {
         self.update_midpoint(f, f_committed, committed, want_tangent)
     }
 
+    fn update_midpoint_exact(
+        &self,
+        f: &Matrix3<f64>,
+        f_committed: &Matrix3<f64>,
+        committed: &J2State,
+    ) -> Result<Response<J2State>, MaterialFailure> {
+        self.update_midpoint_exact(f, f_committed, committed)
+    }
+
     /// The update derives from an incremental potential: `A` is major-symmetric.
     fn has_symmetric_tangent(&self) -> bool {
         true
@@ -192,7 +201,7 @@ impl J2Hencky {
             // Column by column ([`Frame::fill_tangent`]): in the principal frame,
             // dτ' is diagonal from D and off-diagonal from θ.
             let frame = Frame { f, cp_inv: &state.cp_inv, q: &q_frame, f_inv_t: &f_inv_t, p: &p };
-            frame.fill_tangent(&mut tangent, |a, b| {
+            frame.fill_tangent(&mut tangent, |a, b, _, _| {
                 let mut dyp = Matrix3::zeros();
                 for r in 0..3 {
                     dyp[(r, r)] = (0..3).map(|c| dy_dx[(r, c)] * 2.0 * a[c] * b[c]).sum();
@@ -219,8 +228,10 @@ impl J2Hencky {
     /// (the generalised midpoint rule with α = ½, consistency at the end):
     /// `s = s_tr − √6 μ Δε̄p n`, `n ∥ s_a + s_tr`, where `s_a` is the deviatoric
     /// Kirchhoff stress where the flow starts within the step (the committed
-    /// one, rotated with the step's relative rotation, or the point on the way to
-    /// the trial stress where it meets the yield surface); `fc` is the step's
+    /// one, rotated with the step's relative rotation, or the point on the
+    /// straight way from it to the trial stress where that leaves the yield
+    /// surface, if it does so within the step: from inside, or from the surface
+    /// after turning inward); `fc` is the step's
     /// committed deformation gradient. docs/theory.md §6, "The midpoint flow
     /// rule", derives it.
     ///
@@ -234,6 +245,37 @@ impl J2Hencky {
         fc: &Matrix3<f64>,
         state: &J2State,
         want_tangent: bool,
+    ) -> Result<Response<J2State>, MaterialFailure> {
+        self.midpoint(f, fc, state, want_tangent, false)
+    }
+
+    /// [`Self::update_midpoint`] with the update's exact derivative as its
+    /// tangent (the committed stress's rotation with the step included):
+    ///
+    /// `dτ = K tr(dε) I + ds_tr − √6 μ (dΔε̄p n + Δε̄p dn)` with `ds_tr = 2μ dev dε`,
+    /// `dn = (I − n ⊗ n) dm / |m|`, `m = s_a + s_tr`, and `dΔε̄p` from the
+    /// consistency `N : ds = √(2/3) H dΔε̄p` (`N = s / |s|`):
+    /// `dΔε̄p = (N : ds_tr − √6 μ Δε̄p N : dn) / (√(2/3) H + √6 μ N : n)`. The start
+    /// of flow `s_a` moves with the step's rotation (`s_n = R s_n0 Rᵀ`), and,
+    /// where the flow starts within the step, with `s_tr` along the yield
+    /// surface. Not major-symmetric: `n` depends on `s_tr` while the update
+    /// returns along `n`, not along `s`.
+    pub fn update_midpoint_exact(
+        &self,
+        f: &Matrix3<f64>,
+        fc: &Matrix3<f64>,
+        state: &J2State,
+    ) -> Result<Response<J2State>, MaterialFailure> {
+        self.midpoint(f, fc, state, true, true)
+    }
+
+    fn midpoint(
+        &self,
+        f: &Matrix3<f64>,
+        fc: &Matrix3<f64>,
+        state: &J2State,
+        want_tangent: bool,
+        exact: bool,
     ) -> Result<Response<J2State>, MaterialFailure> {
         let (j, x, q_frame) = trial_frame(f, state)?;
         let mu = self.elastic.mu;
@@ -262,13 +304,21 @@ impl J2Hencky {
         let s_n = rot * s_n0 * rot.transpose();
         let radius = (2.0f64 / 3.0).sqrt() * sy_n;
         let dot = |a: &Matrix3<f64>, b: &Matrix3<f64>| a.component_mul(b).sum();
-        let s_start = if s_n.norm() >= radius {
-            s_n
-        } else {
-            let d = s_tr - s_n;
-            let (a, b, c) = (dot(&d, &d), dot(&s_n, &d), dot(&s_n, &s_n) - radius * radius);
-            let beta = (-b + (b * b - a * c).max(0.0).sqrt()) / a;
-            s_n + d * beta.clamp(0.0, 1.0)
+        let d = s_tr - s_n;
+        // `entry`: the fraction β of the way from s_n to s_tr where the chord
+        // leaves the yield surface, the larger root of |s_n + β d| = radius, if
+        // the flow starts within the step: from an elastic s_n, and from an s_n
+        // on the surface whose chord first turns inward (s_n : d < 0), which
+        // unloads elastically before it flows again. The larger root falls to 0
+        // as s_n : d rises to 0, so the start of flow moves continuously with
+        // the trial stress, also across the surface (a test on |s_n| alone
+        // would decide on the round-off of a committed plastic point's norm).
+        let (a, b, c) = (dot(&d, &d), dot(&s_n, &d), dot(&s_n, &s_n) - radius * radius);
+        let disc = b * b - a * c;
+        let beta = if disc > 0.0 { ((-b + disc.sqrt()) / a).clamp(0.0, 1.0) } else { 0.0 };
+        let (s_start, entry) = match beta > 0.0 {
+            true => (s_n + d * beta, Some(beta)),
+            false => (s_n, None),
         };
         let m = s_start + s_tr;
         if m.norm() <= 1e-12 * s_tr.norm() {
@@ -322,31 +372,17 @@ impl J2Hencky {
         let cp_inv = symmetrize(&(f_inv * be * f_inv_t));
         let p = tau * f_inv_t;
         let mut tangent = [[0.0; 9]; 9];
-        if want_tangent {
+        if want_tangent && !exact {
             let a_coef = r6 * mu * de / m.norm();
             let sn = dot(&s_new, &n);
             let h = self.hardening.slope(eqps + de);
             let sy = self.hardening.flow_stress(eqps + de);
             let c_coef = 2.0 * r6 * mu * mu * sn / (2.0 / 3.0 * sy * h + r6 * mu * sn);
             let n_p = q_frame.transpose() * n * q_frame;
-            // The log's derivative in the frame of be_tr: dε_rc = L_rc dbe_rc.
-            let mut l = Matrix3::zeros();
-            for r in 0..3 {
-                l[(r, r)] = 0.5 / x[r];
-                for c in 0..r {
-                    let v = log_quotient(x[r], x[c]);
-                    l[(r, c)] = v;
-                    l[(c, r)] = v;
-                }
-            }
+            let l = log_derivative(&x);
             let frame = Frame { f, cp_inv: &state.cp_inv, q: &q_frame, f_inv_t: &f_inv_t, p: &p };
-            frame.fill_tangent(&mut tangent, |a, b| {
-                let mut de_p = Matrix3::zeros();
-                for r in 0..3 {
-                    for c in 0..3 {
-                        de_p[(r, c)] = l[(r, c)] * (a[r] * b[c] + b[r] * a[c]);
-                    }
-                }
+            frame.fill_tangent(&mut tangent, |a, b, _, _| {
+                let de_p = log_strain_change(&l, a, b);
                 let trd = de_p.trace();
                 let dev_d = de_p - Matrix3::identity() * (trd / 3.0);
                 let nd = dot(&n_p, &de_p);
@@ -363,6 +399,52 @@ impl J2Hencky {
                     tangent[c][r] = v;
                 }
             }
+        }
+        if want_tangent && exact {
+            // Everything in the frame of be_tr (primes dropped in the comments).
+            let to_frame = |t: &Matrix3<f64>| q_frame.transpose() * t * q_frame;
+            let (n_p, start_p, d_p) = (to_frame(&n), to_frame(&s_start), to_frame(&d));
+            let s_p = to_frame(&s_new);
+            let big_n = s_p / s_p.norm();
+            let m_norm = m.norm();
+            let sd = dot(&start_p, &d_p);
+            let h = self.hardening.slope(eqps + de);
+            let denominator = c23 * h + r6 * mu * dot(&big_n, &n_p);
+            // The rotated committed stress s_n = R s_n0 Rᵀ changes with F through
+            // the rotation of the step, frel = F Fc⁻¹ = R U: Rᵀ dR = Ω with
+            // Ω U + U Ω = Rᵀ dfrel − dfrelᵀ R, solved in U's eigenbasis.
+            let u_sqrt = lc.map(f64::sqrt);
+            let rot_s_n0 = rot * s_n0;
+            let ds_n = |k: usize, column: usize| {
+                let dfrel = Vector3::from_fn(|i, _| if i == k { 1.0 } else { 0.0 }) * fc_inv.row(column);
+                let skew = vc.transpose() * (rot.transpose() * dfrel - dfrel.transpose() * rot) * vc;
+                let omega = vc * Matrix3::from_fn(|i, j| skew[(i, j)] / (u_sqrt[i] + u_sqrt[j])) * vc.transpose();
+                let r_omega = rot * omega;
+                to_frame(&(r_omega * s_n0 * rot.transpose() + rot_s_n0 * r_omega.transpose()))
+            };
+            let l = log_derivative(&x);
+            let frame = Frame { f, cp_inv: &state.cp_inv, q: &q_frame, f_inv_t: &f_inv_t, p: &p };
+            frame.fill_tangent(&mut tangent, |a, b, k, column| {
+                let de_p = log_strain_change(&l, a, b);
+                let trd = de_p.trace();
+                let ds_tr = (de_p - Matrix3::identity() * (trd / 3.0)) * (2.0 * mu);
+                // ds_a: the start of flow moves with s_n, and where it starts
+                // within the step (s_a = s_n + β d on the yield surface) with
+                // s_tr and β too.
+                let ds_a = match entry {
+                    None => ds_n(k, column),
+                    Some(beta) => {
+                        let z = ds_n(k, column) * (1.0 - beta) + ds_tr * beta;
+                        z - d_p * (dot(&start_p, &z) / sd)
+                    }
+                };
+                // n = m / |m|, m = s_a + s_tr; consistency |s| = √(2/3) σ_y
+                // gives dΔε̄p; then ds = ds_tr − √6 μ (dΔε̄p n + Δε̄p dn).
+                let dm = ds_a + ds_tr;
+                let dn = (dm - n_p * dot(&n_p, &dm)) / m_norm;
+                let dde = (dot(&big_n, &ds_tr) - r6 * mu * de * dot(&big_n, &dn)) / denominator;
+                Matrix3::identity() * (kappa * trd) + ds_tr - (n_p * dde + dn * de) * (r6 * mu)
+            });
         }
         Ok(Response {
             first_piola: p,
@@ -443,7 +525,11 @@ impl Frame<'_> {
     /// `Q`) and `b = Qᵀ m_l` (row l of `M Q`). Then `dτ F⁻ᵀ = Q dτ' (Qᵀ F⁻ᵀ)`,
     /// and since `τ F⁻ᵀ = P`, `τ d(F⁻ᵀ) = −(P e_l) ⊗ (e_kᵀ F⁻ᵀ)`.
     #[inline(always)]
-    fn fill_tangent(&self, tangent: &mut [[f64; 9]; 9], dtau: impl Fn(&[f64; 3], &[f64; 3]) -> Matrix3<f64>) {
+    fn fill_tangent(
+        &self,
+        tangent: &mut [[f64; 9]; 9],
+        dtau: impl Fn(&[f64; 3], &[f64; 3], usize, usize) -> Matrix3<f64>,
+    ) {
         let (q, f_inv_t, p) = (self.q, self.f_inv_t, self.p);
         let mq = self.cp_inv * self.f.transpose() * q;
         let g = q.transpose() * f_inv_t;
@@ -451,7 +537,7 @@ impl Frame<'_> {
             let a = [q[(k, 0)], q[(k, 1)], q[(k, 2)]];
             for l in 0..3 {
                 let b = [mq[(l, 0)], mq[(l, 1)], mq[(l, 2)]];
-                let dp = q * (dtau(&a, &b) * g);
+                let dp = q * (dtau(&a, &b, k, l) * g);
                 for i in 0..3 {
                     for jj in 0..3 {
                         tangent[3 * i + jj][3 * k + l] = dp[(i, jj)] - p[(i, l)] * f_inv_t[(k, jj)];
@@ -460,6 +546,29 @@ impl Frame<'_> {
             }
         }
     }
+}
+
+/// The log's derivative in the frame of `be_tr` (eigenvalues `x`), for the
+/// midpoint rule's tangents: `dε_rc = L_rc dbe_rc` (Daleckii–Krein: `1/(2x_r)` on
+/// the diagonal, [`log_quotient`] off it).
+fn log_derivative(x: &Vector3<f64>) -> Matrix3<f64> {
+    let mut l = Matrix3::zeros();
+    for r in 0..3 {
+        l[(r, r)] = 0.5 / x[r];
+        for c in 0..r {
+            let v = log_quotient(x[r], x[c]);
+            l[(r, c)] = v;
+            l[(c, r)] = v;
+        }
+    }
+    l
+}
+
+/// The log strain's change in the frame of `be_tr` for the frame's
+/// `dbe = a bᵀ + b aᵀ` ([`Frame::fill_tangent`]), `l` from [`log_derivative`].
+#[inline(always)]
+fn log_strain_change(l: &Matrix3<f64>, a: &[f64; 3], b: &[f64; 3]) -> Matrix3<f64> {
+    Matrix3::from_fn(|r, c| l[(r, c)] * (a[r] * b[c] + b[r] * a[c]))
 }
 
 /// `(ln x_a − ln x_b) / (2 (x_a − x_b))`, stable as `x_a → x_b` (limit `1 / (2 x_b)`).

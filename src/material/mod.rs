@@ -94,6 +94,18 @@ pub trait Material: Sync + Send {
     ) -> Result<Response<Self::State>, MaterialFailure> {
         self.update(f, committed, want_tangent)
     }
+    /// [`Material::update_midpoint`] with its tangent the update's exact
+    /// derivative, which need not be major-symmetric (the solver then solves
+    /// with GMRES, the factor of the tangent's symmetric part preconditioning
+    /// it). The default is the model's midpoint update with its own tangent.
+    fn update_midpoint_exact(
+        &self,
+        f: &Matrix3<f64>,
+        f_committed: &Matrix3<f64>,
+        committed: &Self::State,
+    ) -> Result<Response<Self::State>, MaterialFailure> {
+        self.update_midpoint(f, f_committed, committed, true)
+    }
     /// Whether `∂P/∂F` is major-symmetric, `A_iJkL = A_kLiJ` (the model derives
     /// from a potential).
     fn has_symmetric_tangent(&self) -> bool;

@@ -100,10 +100,13 @@ pub fn update_point<M: Material>(
     point: &MaterialPoint<M::State>,
     want_tangent: bool,
     n: usize,
-    flow: FlowRule,
+    (flow, exact): (FlowRule, bool),
 ) -> Result<crate::material::Response<M::State>, MaterialFailure> {
     if flow == FlowRule::Midpoint {
-        return material.update_midpoint(f, &point.f_committed, &point.committed, want_tangent);
+        return match want_tangent && exact {
+            true => material.update_midpoint_exact(f, &point.f_committed, &point.committed),
+            false => material.update_midpoint(f, &point.f_committed, &point.committed, want_tangent),
+        };
     }
     let whole = material.update(f, &point.committed, want_tangent)?;
     if n <= 1 || !whole.plastic {
@@ -158,13 +161,30 @@ pub struct CellModel<'a, M = J2Hencky> {
     pub substeps: usize,
     /// The flow rule of a step ([`update_point`]).
     pub flow: FlowRule,
+    /// With the midpoint rule: the update's exact (not major-symmetric)
+    /// tangent ([`Material::update_midpoint_exact`]) instead of its symmetric
+    /// approximation.
+    pub exact_tangent: bool,
 }
 
 impl<'a, M> CellModel<'a, M> {
     /// The model of `element` cells of `geometry` and `material`, run on the
     /// fastest instruction set this processor has.
     pub fn new(geometry: &'a Geometry, material: &'a M, element: Element) -> Self {
-        CellModel { geometry, material, element, isa: Isa::best(), substeps: 1, flow: FlowRule::BackwardEuler }
+        CellModel {
+            geometry,
+            material,
+            element,
+            isa: Isa::best(),
+            substeps: 1,
+            flow: FlowRule::BackwardEuler,
+            exact_tangent: false,
+        }
+    }
+
+    /// Whether the points' tangents are the midpoint rule's exact ones.
+    pub fn exact_midpoint_tangent(&self) -> bool {
+        self.flow == FlowRule::Midpoint && self.exact_tangent
     }
 
     /// Whether the points keep their deformation gradients (the start of a
@@ -324,7 +344,14 @@ fn cell_kernel_body<M: Material>(call: KernelCall<'_, '_, M>) -> Result<(), Mate
                 local.stiffness.fill(0.0);
             }
             for q in 0..nq {
-                let r = update_point(material, &f[q], &points[q], want_tangent, model.substeps, model.flow)?;
+                let r = update_point(
+                    material,
+                    &f[q],
+                    &points[q],
+                    want_tangent,
+                    model.substeps,
+                    (model.flow, model.exact_tangent),
+                )?;
                 if model.keeps_gradients() {
                     points[q].f_trial = f[q];
                 }
@@ -368,7 +395,14 @@ fn cell_kernel_body<M: Material>(call: KernelCall<'_, '_, M>) -> Result<(), Mate
             for q in 0..nq {
                 alpha[q] = (theta / jac[q]).cbrt();
                 fbar[q] = f[q] * alpha[q];
-                let r = update_point(material, &fbar[q], &points[q], want_tangent, model.substeps, model.flow)?;
+                let r = update_point(
+                    material,
+                    &fbar[q],
+                    &points[q],
+                    want_tangent,
+                    model.substeps,
+                    (model.flow, model.exact_tangent),
+                )?;
                 if model.keeps_gradients() {
                     points[q].f_trial = fbar[q];
                 }
@@ -393,7 +427,7 @@ fn cell_kernel_body<M: Material>(call: KernelCall<'_, '_, M>) -> Result<(), Mate
             if want_tangent {
                 let pts = MeanDilatationPoints { w: &w, jac: &jac, f: &f, f_inv_t: &f_inv_t, alpha: &alpha };
                 let st = MeanDilatationStress { pbar: &pbar, abar: &abar, pi: &pi, theta, v0, coef };
-                let symmetric = material.has_symmetric_tangent();
+                let symmetric = material.has_symmetric_tangent() && !model.exact_midpoint_tangent();
                 // Work arrays sized for the rule in use: the default four points,
                 // or any rule up to MAX_Q.
                 match nq {

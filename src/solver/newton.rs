@@ -11,7 +11,12 @@
 //!    `krylov_reuse_ratio`), else by a fresh factorisation (symbolic analysis
 //!    reused), solved directly, or, for the single-precision factor
 //!    (`Method::Cholesky32`, the default), by CG on the double-precision `K`
-//!    with that factor as preconditioner (1–2 iterations);
+//!    with that factor as preconditioner (1–2 iterations). With the midpoint
+//!    rule, the corrections after one below the residual ratio 1e-2 assemble
+//!    the update's exact tangent (`SolverSettings::exact_midpoint_tail`), which
+//!    is not symmetric: GMRES instead of CG, and a fresh factorisation is of
+//!    its symmetric part `(K + Kᵀ)/2` (or, should that be indefinite, of the
+//!    iterate's symmetric tangent assembled again);
 //! 3. line search: the full step unless the trial is rejected
 //!    ([`super::settings::LineSearch`]: `‖R‖` grew, and with the energy rule
 //!    also the potential's slope along the correction exceeds half its initial
@@ -82,6 +87,16 @@ pub struct NewtonWork {
     /// the octant system is solved.
     pub(crate) reduced_tangent: Vec<f64>,
     reduced_rhs: Vec<f64>,
+    /// For a tangent that is not symmetric (the midpoint rule's): the position
+    /// of each entry's transpose in the solved pattern and the symmetric part
+    /// `(K + Kᵀ) / 2` that is factorised; `None` for a symmetric tangent.
+    symmetric_part: Option<(Vec<usize>, Vec<f64>)>,
+    gmres: krylov::GmresWorkspace,
+    /// Whether the next assembly's tangent is the midpoint rule's exact one
+    /// (set in the quadratic tail when `symmetric_part` is in use), and
+    /// whether the tangent in the work arrays is.
+    exact_tangent: bool,
+    tangent_is_exact: bool,
 }
 
 impl NewtonWork {
@@ -101,7 +116,18 @@ impl NewtonWork {
             reusable: false,
             reduced_tangent: vec![0.0; reduced_nnz],
             reduced_rhs: vec![0.0; reduced_dofs],
+            symmetric_part: None,
+            gmres: krylov::GmresWorkspace::default(),
+            exact_tangent: false,
+            tangent_is_exact: false,
         }
+    }
+
+    /// Solve a tangent that is not symmetric, in `pattern` (the solved one):
+    /// factorise its symmetric part, and solve every correction by GMRES on
+    /// the tangent with that factor as the preconditioner.
+    pub fn use_symmetric_part(&mut self, pattern: &super::sparse::Pattern) {
+        self.symmetric_part = Some((pattern.transpose_positions(), vec![0.0; pattern.nnz()]));
     }
 }
 
@@ -208,10 +234,14 @@ impl<M: Material> Simulation<'_, M> {
             isa: self.isa,
             substeps: self.settings.substeps,
             flow: self.settings.flow,
+            exact_tangent: self.work.exact_tangent,
         };
         let asm = &self.assembler;
         let npe = self.mesh.kind.nodes();
         let work = &mut self.work;
+        if tangent {
+            work.tangent_is_exact = model.exact_midpoint_tangent();
+        }
         let mirror = match (&self.reduction, whole) {
             (Some(r), false) => r.cells.as_ref().map(|cells| (cells, &r.group[..])),
             _ => None,
@@ -343,27 +373,30 @@ impl<M: Material> Simulation<'_, M> {
             None => (&self.assembler.pattern, &self.work.tangent),
         };
         let solver = &mut self.solver;
-        let result = krylov::pcg(
-            &mut self.work.cg,
-            rhs,
-            krylov_tol,
-            max_iterations,
-            |v, out| pattern.matvec(k, v, out),
-            |z| {
-                let t = Instant::now();
-                let ok = solver.solve(z).is_ok();
-                solve_s += t.elapsed().as_secs_f64();
-                ok
-            },
-        );
+        let precondition = |z: &mut [f64]| {
+            let t = Instant::now();
+            let ok = solver.solve(z).is_ok();
+            solve_s += t.elapsed().as_secs_f64();
+            ok
+        };
+        let matvec = |v: &[f64], out: &mut [f64]| pattern.matvec(k, v, out);
+        let symmetric = !self.work.tangent_is_exact;
+        let result = match symmetric {
+            true => krylov::pcg(&mut self.work.cg, rhs, krylov_tol, max_iterations, matvec, precondition),
+            false => krylov::gmres(&mut self.work.gmres, rhs, krylov_tol, max_iterations, matvec, precondition),
+        };
         self.timing.solve_s += solve_s;
         self.timing.krylov_s += t0.elapsed().as_secs_f64() - solve_s;
         if self.settings.debug_newton {
-            trace!("    cg: {result:?}");
+            trace!("    {}: {result:?}", if symmetric { "cg" } else { "gmres" });
         }
-        self.counters.krylov_iterations += self.work.cg.iterations;
+        let (x, iterations) = match symmetric {
+            true => (&self.work.cg.x, self.work.cg.iterations),
+            false => (&self.work.gmres.x, self.work.gmres.iterations),
+        };
+        self.counters.krylov_iterations += iterations;
         if result.is_ok() {
-            rhs.copy_from_slice(&self.work.cg.x);
+            rhs.copy_from_slice(x);
         }
         result.is_ok()
     }
@@ -400,17 +433,26 @@ impl<M: Material> Simulation<'_, M> {
         }
         let t0 = Instant::now();
         let values = if self.reduction.is_some() { &self.work.reduced_tangent } else { &self.work.tangent };
-        self.solver.factorize(values)?;
+        match (&mut self.work.symmetric_part, self.work.tangent_is_exact) {
+            (Some((transpose, part)), true) => {
+                part.iter_mut().zip(transpose.iter()).zip(values).for_each(|((s, &t), v)| *s = 0.5 * (v + values[t]));
+                self.solver.factorize(part)?
+            }
+            _ => self.solver.factorize(values)?,
+        }
         self.work.factor_contacts.clone_from(&self.work.tangent_contacts);
         self.work.reusable = true;
         self.counters.factorizations += 1;
         self.timing.factorization_s += t0.elapsed().as_secs_f64();
-        if self.solver.preconditions_only() {
+        if self.solver.preconditions_only() || self.work.tangent_is_exact {
             // A single-precision factor is a preconditioner only: CG on the
-            // double-precision tangent (1–2 iterations, measured).
+            // double-precision tangent (1–2 iterations, measured); so is the
+            // factor of an exact midpoint tangent's symmetric part (GMRES on
+            // the tangent: 2–9 iterations a correction with a fresh or an
+            // earlier factor on `coarse` 5:5:2, measured).
             if !self.cg_with_factor(rhs, ratio, SINGLE_PRECISION_CG_LIMIT) {
                 return Err(StepFailure::Linear(LinearError::Internal(
-                    "CG preconditioned with the single-precision factor did not converge".into(),
+                    "the Krylov solve preconditioned with a fresh factor did not converge".into(),
                 )));
             }
         } else {
@@ -436,6 +478,7 @@ impl<M: Material> Simulation<'_, M> {
         }
         'uzawa: for round in 0..self.settings.max_uzawa {
             self.counters.uzawa_rounds += usize::from(round > 0);
+            self.work.exact_tangent = false;
             let mut summary = self.assemble(&u, planes, true)?;
             let mut prev_signature = u64::MAX;
             let mut last_du = f64::INFINITY;
@@ -491,8 +534,29 @@ impl<M: Material> Simulation<'_, M> {
                 for (d, v) in rhs.iter_mut().zip(&self.work.residual) {
                     *d = -v;
                 }
-                self.solve_correction(&mut rhs, ratio)?;
+                match self.solve_correction(&mut rhs, ratio) {
+                    // The exact midpoint tangent's symmetric part need not be
+                    // positive definite where the symmetric approximation is:
+                    // this iterate again with that one.
+                    Err(StepFailure::Linear(LinearError::NotPositiveDefinite { .. })) if self.work.tangent_is_exact => {
+                        if self.settings.debug_newton {
+                            trace!("    the exact tangent's symmetric part is indefinite: the symmetric tangent");
+                        }
+                        self.work.exact_tangent = false;
+                        summary = self.assemble(&u, planes, true)?;
+                        for (d, v) in rhs.iter_mut().zip(&self.work.residual) {
+                            *d = -v;
+                        }
+                        self.solve_correction(&mut rhs, ratio)?;
+                    }
+                    result => result?,
+                }
                 iterations += 1;
+                // In the quadratic tail the midpoint rule's exact tangent keeps
+                // Newton quadratic (its symmetric approximation converges
+                // linearly, at about 0.1 a correction); farther out the
+                // symmetric one, whose factor is the robust one.
+                self.work.exact_tangent = self.work.symmetric_part.is_some() && ratio <= DAMPING_RATIO;
                 // Line search on ‖R‖: full step unless the residual grows. Only the
                 // full step assembles the tangent with the residual; a shorter
                 // accepted step is assembled again with it (a rejected trial costs

@@ -27,6 +27,13 @@ pub struct SolverSettings {
     /// the settings every test states its steps against); a run's default is
     /// [`crate::run::DEFAULT_FLOW`], the midpoint rule.
     pub flow: FlowRule,
+    /// With the midpoint rule: Newton's corrections below the residual ratio
+    /// 1e-2 use the update's exact tangent (not major-symmetric), solved by
+    /// GMRES with the factor of its symmetric part or an earlier factor as the
+    /// preconditioner, so that the tail converges quadratically; `false` keeps
+    /// the symmetric approximation throughout, whose tail converges linearly
+    /// (docs/verification.md, "The midpoint rule's exact tangent").
+    pub exact_midpoint_tail: bool,
     /// Largest admissible penetration after the Uzawa loop, relative to R.
     pub penetration_tol: f64,
     pub residual_tol: f64,
@@ -202,6 +209,7 @@ impl Default for SolverSettings {
             contact_rule: FaceRule::Three,
             substeps: 1,
             flow: FlowRule::BackwardEuler,
+            exact_midpoint_tail: true,
             penetration_tol: 5e-5,
             residual_tol: 1e-7,
             increment_tol: 1e-6,

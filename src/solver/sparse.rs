@@ -101,6 +101,15 @@ impl Pattern {
         self.row_idx.len()
     }
 
+    /// For every entry `(row, col)`, the position of `(col, row)` (the pattern
+    /// is structurally symmetric): what forms a matrix's symmetric part.
+    pub fn transpose_positions(&self) -> Vec<usize> {
+        (0..self.n)
+            .flat_map(|col| (self.col_ptr[col]..self.col_ptr[col + 1]).map(move |p| (self.row_idx[p], col)))
+            .map(|(row, col)| self.find(col, row).expect("the pattern is structurally symmetric"))
+            .collect()
+    }
+
     /// Index in the value array of entry (row, col), if it is in the pattern.
     pub fn find(&self, row: usize, col: usize) -> Option<usize> {
         let (s, e) = (self.col_ptr[col], self.col_ptr[col + 1]);

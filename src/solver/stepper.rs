@@ -340,11 +340,17 @@ impl<'m, M: Material> Simulation<'m, M> {
         // factorisation on two cores"). Assembly is parallel and bit-identical too.
         // A material without a major-symmetric tangent makes the global tangent
         // non-symmetric: LU, and no CG reuse (CG needs a symmetric operator).
+        // The midpoint rule's exact tangent, used in Newton's quadratic tail,
+        // departs from symmetry by a few thousandths (measured): the Cholesky
+        // factor of its symmetric part preconditions GMRES on it.
         let mut settings = settings;
         if !material.has_symmetric_tangent() {
             settings.method = Method::Lu;
             settings.krylov_max_iterations = 0;
         }
+        let symmetric_part = settings.flow == FlowRule::Midpoint
+            && settings.exact_midpoint_tail
+            && matches!(settings.method, Method::Cholesky | Method::Cholesky32);
         let solver = match &reduction {
             Some(reduction) => {
                 let orbits = ordering::node_nested_dissection(&reduction.orbit_graph(&assembler.graph));
@@ -360,7 +366,10 @@ impl<'m, M: Material> Simulation<'m, M> {
         let penalty = settings.penalty_factor * material.young_modulus() / mesh.radius;
         let n = assembler.n_dofs();
         let reduced_sizes = reduction.as_ref().map(|r| (r.n_dofs(), r.pattern.nnz()));
-        let work = NewtonWork::new(n, assembler.pattern.nnz(), reduced_sizes);
+        let mut work = NewtonWork::new(n, assembler.pattern.nnz(), reduced_sizes);
+        if symmetric_part {
+            work.use_symmetric_part(reduction.as_ref().map_or(&assembler.pattern, |r| &r.pattern));
+        }
         let state = RunState::new(n, mesh.n_cells() * geometry.n_quad(), contact.n_points());
         let timing = Timing { setup_s: t0.elapsed().as_secs_f64(), ..Default::default() };
         Ok(Simulation {
