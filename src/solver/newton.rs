@@ -15,8 +15,8 @@
 //!    rule, the corrections after one below the residual ratio 1e-2 assemble
 //!    the update's exact tangent (`SolverSettings::exact_midpoint_tail`), which
 //!    is not symmetric: GMRES instead of CG, and a fresh factorisation is of
-//!    its symmetric part `(K + Kᵀ)/2` (or, should that be indefinite, of the
-//!    iterate's symmetric tangent assembled again);
+//!    its symmetric part `(K + Kᵀ)/2` (an indefinite one fails the attempt,
+//!    as an indefinite symmetric tangent does);
 //! 3. line search: the full step unless the trial is rejected
 //!    ([`super::settings::LineSearch`]: `‖R‖` grew, and with the energy rule
 //!    also the potential's slope along the correction exceeds half its initial
@@ -534,23 +534,7 @@ impl<M: Material> Simulation<'_, M> {
                 for (d, v) in rhs.iter_mut().zip(&self.work.residual) {
                     *d = -v;
                 }
-                match self.solve_correction(&mut rhs, ratio) {
-                    // The exact midpoint tangent's symmetric part need not be
-                    // positive definite where the symmetric approximation is:
-                    // this iterate again with that one.
-                    Err(StepFailure::Linear(LinearError::NotPositiveDefinite { .. })) if self.work.tangent_is_exact => {
-                        if self.settings.debug_newton {
-                            trace!("    the exact tangent's symmetric part is indefinite: the symmetric tangent");
-                        }
-                        self.work.exact_tangent = false;
-                        summary = self.assemble(&u, planes, true)?;
-                        for (d, v) in rhs.iter_mut().zip(&self.work.residual) {
-                            *d = -v;
-                        }
-                        self.solve_correction(&mut rhs, ratio)?;
-                    }
-                    result => result?,
-                }
+                self.solve_correction(&mut rhs, ratio)?;
                 iterations += 1;
                 // In the quadratic tail the midpoint rule's exact tangent keeps
                 // Newton quadratic (its symmetric approximation converges
